@@ -1,0 +1,159 @@
+"""How well-conditioned a pose is: singular values, condition number, Yoshikawa's index.
+
+With the SVD ``J = U Σ Vᵀ`` (``σ1 ≥ σ2 ≥ …``):
+
+* condition number ``κ = σ1 / σ_min`` — infinite at a singularity (``σ_min`` at round-off level);
+* Yoshikawa's manipulability ``w = √det(J Jᵀ) = σ1·σ2·…`` (``= |det J|`` for a square ``J``);
+* the "gear ratio" of the position Jacobian: moving the tool 1 mm along the weakest direction
+  takes ``1 / σ_min`` rad per meter, i.e. ``degrees(1e-3 / σ_min)`` degrees per millimeter;
+* the joint speed a one-step command implies: that many degrees in one control period.
+
+>>> from playground.kinematics.arm import get_arm
+>>> m = metrics(get_arm("planar2"), np.radians([30.0, 2.0]))
+>>> round(float(m.sigma[1]), 6), round(m.deg_per_mm_worst, 1), round(m.deg_per_mm_best, 2)
+(0.00275, 20.8, 0.15)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .arm import Arm
+from .errors import InvalidInput
+from .fk import check_q
+from .jacobian import full_jacobian, position_jacobian
+
+SERVO_LIMIT_DEG_S = 400.0
+"""A typical hobby servo's no-load speed [°/s]."""
+
+
+def rank_tolerance(sigma_max, shape: tuple[int, int]) -> np.ndarray:
+    """Singular values at or below this are round-off: ``max(m, n) · ε · σ1`` (numpy's rule)."""
+    return max(shape) * np.finfo(float).eps * np.asarray(sigma_max)
+
+
+def singular_values(J: np.ndarray) -> np.ndarray:
+    """σ1 ≥ σ2 ≥ … of ``J`` (batched over leading axes)."""
+    return np.linalg.svd(J, compute_uv=False)
+
+
+def condition_number(sigma: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """``σ1 / σ_min``, and ``inf`` where ``σ_min`` is at round-off level (a singularity)."""
+    smax, smin = sigma[..., 0], sigma[..., -1]
+    singular = smin <= rank_tolerance(smax, shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = np.where(singular, np.inf, smax / np.where(singular, 1.0, smin))
+    return kappa
+
+
+def manipulability(sigma: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Yoshikawa's ``w = √det(J Jᵀ)``: the product of the singular values (0 if rows > cols)."""
+    m, n = shape
+    if m > n:
+        return np.zeros(sigma.shape[:-1])
+    return np.prod(sigma, axis=-1)
+
+
+def deg_per_mm(sigma: np.ndarray) -> np.ndarray:
+    """Joint motion per millimeter of tool motion along each singular direction [°/mm].
+
+    ``inf`` where σ is zero: no joint motion moves the tool that way.
+    """
+    with np.errstate(divide="ignore"):
+        return np.degrees(1e-3 / sigma)
+
+
+def step_speed_deg_s(dq_rad: np.ndarray, rate_hz: float) -> np.ndarray:
+    """The joint speed ``|Δq| · rate`` [°/s] of executing the step ``Δq`` in one control period."""
+    return np.degrees(np.linalg.norm(dq_rad, axis=-1)) * rate_hz
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """Conditioning of one pose.
+
+    ``sigma``, ``condition``, ``manipulability`` and ``det`` are of the task Jacobian (2 rows for
+    planar arms, 3 for desk3, 6 for arm6). The gear ratios and the ellipsoid are of the position
+    rows, because degrees per millimeter only make sense for positions.
+    """
+
+    sigma: np.ndarray             # task Jacobian singular values, descending
+    condition: float              # κ = σ1/σ_min, inf at a singularity
+    manipulability: float         # w = √det(J Jᵀ)
+    det: float | None             # det J when J is square
+    position_sigma: np.ndarray    # singular values of the position rows
+    ellipsoid_axes: np.ndarray    # columns: principal directions of the position ellipsoid
+    deg_per_mm_worst: float       # along the weakest position direction [°/mm] (inf: singular)
+    deg_per_mm_best: float        # along the strongest position direction [°/mm]
+    step_speed_deg_s: float       # joint speed for a `step_mm` step along the weakest direction
+    step_mm: float
+    rate_hz: float
+    servo_limit_deg_s: float
+
+    @property
+    def singular(self) -> bool:
+        return not np.isfinite(self.condition)
+
+    @property
+    def over_servo_limit(self) -> bool:
+        return not self.step_speed_deg_s <= self.servo_limit_deg_s
+
+
+def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
+            servo_limit_deg_s: float = SERVO_LIMIT_DEG_S, task: str | None = None) -> Metrics:
+    """Conditioning of configuration ``q`` [rad] of ``arm``.
+
+    Args:
+        step_mm: the tool step used for the one-step joint-speed figure [mm].
+        rate_hz: control rate the step must be done within [Hz].
+        servo_limit_deg_s: the servo speed to compare against [°/s].
+        task: ``"xy"``, ``"xyz"`` or ``"pose"``; the arm's own task by default.
+    """
+    q = check_q(arm, q)
+    task = task or arm.task
+    full = full_jacobian(arm, q)
+    jp = full[: arm.position_dim]
+    J = full if task == "pose" else jp
+    sigma = singular_values(J)
+    m, n = J.shape
+    u, psig, _ = np.linalg.svd(jp)
+    ptol = rank_tolerance(psig[0], jp.shape)
+    psig_eff = np.where(psig <= ptol, 0.0, psig)
+    gear = deg_per_mm(psig_eff)
+    # A position direction with no singular value at all (rows > cols) is unreachable too.
+    worst = float(gear[-1]) if jp.shape[0] <= n else float("inf")
+    return Metrics(
+        sigma=sigma,
+        condition=float(condition_number(sigma, (m, n))),
+        manipulability=float(manipulability(sigma, (m, n))),
+        det=float(np.linalg.det(J)) if m == n else None,
+        position_sigma=psig,
+        ellipsoid_axes=u,
+        deg_per_mm_worst=worst,
+        deg_per_mm_best=float(gear[0]),
+        step_speed_deg_s=worst * step_mm * rate_hz,
+        step_mm=step_mm,
+        rate_hz=rate_hz,
+        servo_limit_deg_s=servo_limit_deg_s,
+    )
+
+
+def metric_map(arm: Arm, q: np.ndarray, which: str = "manipulability") -> np.ndarray:
+    """A batched metric over configurations ``q`` of shape ``(..., n)`` (for workspace maps).
+
+    ``which``: ``"manipulability"`` (w), ``"condition"`` (κ, inf at singularities) or
+    ``"sigma_min"``. Uses the position Jacobian.
+    """
+    J = position_jacobian(arm, q)
+    sigma = singular_values(J)
+    shape = J.shape[-2:]
+    if which == "manipulability":
+        return manipulability(sigma, shape)
+    if which == "condition":
+        return condition_number(sigma, shape)
+    if which == "sigma_min":
+        return sigma[..., -1]
+    raise InvalidInput(f"unknown metric {which!r}; expected manipulability, condition or "
+                       f"sigma_min")

@@ -1,0 +1,669 @@
+"""Numeric IK: Newton with the pseudoinverse, damped least squares, variable damping, null space.
+
+Each iteration takes the task error ``e`` (position, and for pose targets the rotation vector
+of ``R_target · R(q)ᵀ``) and the task Jacobian ``J = U Σ Vᵀ`` and steps
+
+    Δq = V · diag(σ_i / (σ_i² + λ²)) · Uᵀ · e   (+ (I − J⁺J) · z for a null-space objective)
+
+which is ``J⁺e`` for λ = 0 and ``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0. Solvers differ only in λ:
+
+* ``pinv`` — λ = 0 (singular values at round-off level are dropped, as ``numpy.linalg.pinv``);
+* ``dls`` — a fixed λ [m];
+* ``adaptive`` — variable damping: λ = 0 while ``σ_min ≥ σ0``; below it
+  ``λ² = λ_max² · (1 − (σ_min/σ0)²) · min(1, |u_minᵀe| / (σ_min · Δq_ref))``. The first factor
+  rises smoothly from 0 at the threshold to λ_max² at the singularity (Nakamura–Hanafusa,
+  Chiaverini). The second compares the undamped step along the weakest direction,
+  ``|u_minᵀe| / σ_min``, with ``Δq_ref``: damping is only needed when that step would be large,
+  so on the final approach it fades out and convergence stays quadratic instead of crawling
+  near a singular target. Defaults: σ0 = 0.04, λ_max = 0.04, Δq_ref = 0.5 rad.
+
+After each step the joints are kept inside their limits (clamped, or wrapped for joints that
+turn a full circle). A solve stops when the error is below tolerance, at the iteration cap, or
+when the error has stopped improving; its :class:`IKResult` always says which.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from enum import Enum
+
+import numpy as np
+
+from .arm import Arm
+from .errors import InvalidInput, NotConverged, UnreachableTarget
+from .fk import check_finite, check_q, fk_pose, joint_frames
+from .jacobian import jacobian_and_pose, position_jacobian
+from .kernel import ChainKernel, rotation_vector_cols
+from .metrics import rank_tolerance
+from .rotations import rotation_error
+from .workspace import reach_of, safe_norm, unreachable_message, wrist_reach_of
+
+SOLVERS = ("pinv", "dls", "adaptive")
+
+
+class Status(str, Enum):
+    CONVERGED = "converged"
+    UNREACHABLE = "unreachable"
+    NOT_CONVERGED = "not_converged"
+    JOINT_LIMITS = "joint_limits"
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Parameters of a numeric solve. Units: tol_m [m], tol_rad [rad], lam [m], sigma0 [m/rad]."""
+
+    solver: str = "adaptive"
+    lam: float = 0.05            # fixed damping for "dls"
+    tol_m: float = 1e-6          # position tolerance: converged when ‖e_p‖ < tol_m
+    tol_rad: float = 1e-5        # orientation tolerance for pose targets
+    max_iter: int = 100
+    sigma0: float = 0.04         # adaptive: damping starts below this σ_min
+    lam_max: float = 0.04        # adaptive: damping at the singularity
+    dq_ref_rad: float = 0.5      # adaptive: damping fades when the undamped weak step is below
+    max_step_rad: float | None = None  # optional cap on max |Δq_i| per iteration
+    stall_iter: int = 12         # stop after this many iterations without 0.1 % improvement
+    restarts: int = 0            # on failure, retry from this many fixed seed poses
+
+    def __post_init__(self) -> None:
+        if self.solver not in SOLVERS:
+            raise InvalidInput(f"unknown solver {self.solver!r}; expected one of "
+                               f"{', '.join(SOLVERS)} (or 'analytic')")
+        for name in ("lam", "tol_m", "tol_rad", "sigma0", "lam_max", "dq_ref_rad"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise InvalidInput(f"{name} must be a finite number ≥ 0, got {v!r}")
+        if self.tol_m <= 0 or self.tol_rad <= 0:
+            raise InvalidInput(f"tolerances must be > 0, got tol_m={self.tol_m}, "
+                               f"tol_rad={self.tol_rad}")
+        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
+            raise InvalidInput(f"max_iter must be a whole number ≥ 1, got {self.max_iter!r}")
+
+
+@dataclass(frozen=True)
+class NullSpaceObjective:
+    """A secondary objective for redundant arms, followed inside the null space of ``J``.
+
+    ``kind``: ``"limits"`` (stay near the middle of each joint's range), ``"manipulability"``
+    (climb Yoshikawa's w), ``"obstacle"`` (keep the links away from ``obstacle_m``).
+    The null-space velocity is ``z = gain · ∇h(q)`` with ``h`` the objective to increase.
+    """
+
+    kind: str
+    gain: float = 1.0
+    obstacle_m: tuple[float, ...] = (0.0, 0.0, 0.0)
+
+    KINDS = ("limits", "manipulability", "obstacle")
+
+    def __post_init__(self) -> None:
+        if self.kind not in self.KINDS:
+            raise InvalidInput(f"unknown null-space objective {self.kind!r}; expected one of "
+                               f"{', '.join(self.KINDS)}")
+        check_finite("null-space gain", self.gain, "a number")
+        check_finite("obstacle position", self.obstacle_m, "x, y[, z] in m")
+
+    def value(self, arm: Arm, q: np.ndarray) -> np.ndarray:
+        """``h(q)``, batched over leading axes (higher is better)."""
+        if self.kind == "limits":
+            mid = 0.5 * (arm.lower_rad + arm.upper_rad)
+            half = 0.5 * (arm.upper_rad - arm.lower_rad)
+            return -0.5 * np.sum(((q - mid) / half) ** 2, axis=-1)
+        if self.kind == "manipulability":
+            J = position_jacobian(arm, q)
+            return np.sqrt(np.maximum(np.linalg.det(J @ np.swapaxes(J, -1, -2)), 0.0))
+        return link_clearance_m(arm, q, np.asarray(self.obstacle_m, dtype=float))
+
+    def gradient(self, arm: Arm, q: np.ndarray, h: float = 1e-6) -> np.ndarray:
+        """``∇h(q)`` by central differences (one batched evaluation of 2n configurations)."""
+        n = arm.dof
+        offsets = np.concatenate([np.eye(n), -np.eye(n)]) * h
+        vals = self.value(arm, q[..., None, :] + offsets)
+        return (vals[..., :n] - vals[..., n:]) / (2 * h)
+
+
+def link_clearance_m(arm: Arm, q: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Distance from ``point`` to the nearest link segment (joint to joint to tool) [m]."""
+    frames = joint_frames(arm, q)
+    pts = frames[..., :, :3, 3]
+    p = np.zeros(3)
+    p[: point.shape[-1]] = point
+    a, b = pts[..., :-1, :], pts[..., 1:, :]
+    ab = b - a
+    denom = np.maximum(np.sum(ab * ab, axis=-1), 1e-18)
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / denom, 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    return np.min(np.linalg.norm(p - closest, axis=-1), axis=-1)
+
+
+@dataclass(frozen=True)
+class Iterate:
+    """One iteration of a numeric solve, as recorded in ``IKResult.history``."""
+
+    q: np.ndarray        # the iterate [rad], before its step
+    error_m: float       # position error ‖e_p‖ [m]
+    error_rad: float     # orientation error [rad] (0 for position targets)
+    lam: float           # damping used for the step from this iterate [m]
+    step_rad: float      # ‖Δq‖ of that step [rad] (0 for the last iterate)
+    sigma_min: float     # smallest singular value of J here
+
+
+@dataclass(frozen=True)
+class IKResult:
+    """The outcome of a solve. ``status`` says whether ``q`` is an answer; nothing is silent."""
+
+    status: Status
+    q: np.ndarray
+    iterations: int
+    error_m: float
+    error_rad: float = 0.0
+    message: str = ""
+    solver: str = "adaptive"
+    history: tuple[Iterate, ...] | None = None
+    solutions: tuple = ()            # analytic: every Solution, preferred first
+    branch: str | None = None        # analytic: the branch chosen
+    target_m: np.ndarray | None = None
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    def raise_for_status(self) -> IKResult:
+        """Return self if converged; raise UnreachableTarget or NotConverged (with self) if not."""
+        if self.status is Status.UNREACHABLE:
+            raise UnreachableTarget(self.message, miss_m=np.nan, reach_m=np.nan,
+                                    side="unknown", result=self)
+        if self.status is not Status.CONVERGED:
+            raise NotConverged(self.message, result=self)
+        return self
+
+
+def damped_step(J: np.ndarray, e: np.ndarray, lam: float = 0.0) -> np.ndarray:
+    """``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0, ``J⁺e`` for λ = 0 (round-off singular values dropped)."""
+    J = np.asarray(J, dtype=float)
+    u, s, vt = np.linalg.svd(J, full_matrices=False)
+    tol = rank_tolerance(s[..., :1], J.shape[-2:])
+    return _step_from_svd(u, s, vt, tol, np.asarray(e, dtype=float), float(lam) ** 2)
+
+
+def _step_from_svd(u, s, vt, tol, e, lam2):
+    """``V · diag(σ/(σ² + λ²)) · Uᵀ e``, dropping round-off σ when λ = 0."""
+    lam2 = np.asarray(lam2)[..., None]
+    keep = (s > tol) | (lam2 > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = np.where(keep, s / np.where(keep, s * s + lam2, 1.0), 0.0)
+    ue = np.einsum("...ji,...j->...i", u, e)
+    return np.einsum("...ji,...j->...i", vt, gain * ue)
+
+
+def null_space_projector(J: np.ndarray) -> np.ndarray:
+    """``I − J⁺J``: joint motions that leave the task unchanged to first order."""
+    J = np.asarray(J, float)
+    n = J.shape[-1]
+    return np.eye(n) - np.linalg.pinv(J) @ J
+
+
+def _projector_from_svd(s, vt, tol, n):
+    rows = (s > tol)[..., :, None] * vt
+    return np.eye(n) - np.swapaxes(rows, -1, -2) @ rows
+
+
+def _full_turn(arm: Arm) -> np.ndarray:
+    """Joints whose range covers a whole turn: they wrap instead of clamping."""
+    return (arm.upper_rad - arm.lower_rad) >= 2 * np.pi - 1e-9
+
+
+def _keep_in_limits(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """Clamp ``q`` into the limits; full-turn joints wrap around instead."""
+    out = (q < arm.lower_rad) | (q > arm.upper_rad)
+    if not np.any(out):
+        return q
+    wrapped = arm.lower_rad + np.mod(q - arm.lower_rad, 2 * np.pi)
+    return np.where(_full_turn(arm), np.where(out, wrapped, q),
+                    np.clip(q, arm.lower_rad, arm.upper_rad))
+
+
+SEED_TABLE_SIZE = 1024
+_SEED_TABLES: dict[int, tuple[Arm, np.ndarray, np.ndarray]] = {}
+
+
+def _seed_table(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """A fixed table of configurations within the limits and their tool poses (built once)."""
+    hit = _SEED_TABLES.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        rng = np.random.default_rng(20260)
+        mid = 0.5 * (arm.lower_rad + arm.upper_rad)
+        # Shrink toward the middle so that seeds don't start pinned against a limit.
+        qs = mid + 0.9 * (arm.random_q(rng, SEED_TABLE_SIZE) - mid)
+        hit = (arm, qs, fk_pose(arm, qs))
+        _SEED_TABLES[id(arm)] = hit
+    return hit[1], hit[2]
+
+
+def seed_poses(arm: Arm, count: int, position=None, rotation=None) -> np.ndarray:
+    """Restart poses: the ``count`` table entries whose tool is nearest the target.
+
+    Distance is ``‖Δp‖ + 0.1 m/rad · angle(R_seedᵀ R_target)`` — a nearest-neighbour warm start
+    from a fixed, seeded table, so restarts are deterministic. Without a target: the first
+    ``count`` entries.
+    """
+    qs, poses = _seed_table(arm)
+    if position is None:
+        return qs[:count]
+    p = np.asarray(position, dtype=float)
+    d = np.linalg.norm(poses[:, : arm.position_dim, 3] - p, axis=-1)
+    if rotation is not None:
+        tr = np.einsum("bij,ij->b", poses[:, :3, :3], np.asarray(rotation, dtype=float))
+        d = d + 0.1 * np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
+    nearest = np.argpartition(d, count)[:count] if count < len(d) else np.arange(len(d))
+    return qs[nearest[np.argsort(d[nearest])]]
+
+
+def _lam2(opts: SolverOptions, s_min, e_weak):
+    """λ² for each item: 0 (pinv), λ² (dls), or the variable-damping law (adaptive).
+
+    ``e_weak`` is ``|u_minᵀe|``, the error along the weakest task direction.
+    """
+    if opts.solver == "pinv":
+        return 0.0 * s_min
+    if opts.solver == "dls":
+        return 0.0 * s_min + opts.lam**2
+    ratio = np.clip(s_min / opts.sigma0, 0.0, 1.0) if opts.sigma0 > 0 else 1.0 + 0.0 * s_min
+    with np.errstate(divide="ignore", invalid="ignore"):
+        weak_step = e_weak / np.maximum(s_min, 1e-300)
+    fade = np.clip(weak_step / opts.dq_ref_rad - 1.0, 0.0, 1.0)
+    return opts.lam_max**2 * (1.0 - ratio**2) * fade
+
+
+def _step_batch(arm: Arm, J, e, q, opts: SolverOptions, err, objective):
+    """One solver step for a batch, J (B, m, n): damped inverse, null space, limits, cap.
+
+    A joint sitting on a limit that the step would push further out is taken out of ``J``
+    and the step recomputed, so the other joints make up for it (instead of the clamp
+    silently eating part of the step). Returns ``(Δq, λ², σ_min)``.
+    """
+    m, n = J.shape[-2:]
+    u, s, vt = np.linalg.svd(J, full_matrices=False)
+    tol = rank_tolerance(s[..., :1], (m, n))
+    s_min = s[..., -1]
+    lam2 = _lam2(opts, s_min, np.abs(np.einsum("...i,...i->...", u[..., :, -1], e)))
+    step = _step_from_svd(u, s, vt, tol, e, lam2)
+    if objective is not None and n > m:
+        z = objective.gain * objective.gradient(arm, q)
+        step = step + np.einsum("...ij,...j->...i", _projector_from_svd(s, vt, tol, n), z)
+    blocked = (((q <= arm.lower_rad + 1e-12) & (step < 0))
+               | ((q >= arm.upper_rad - 1e-12) & (step > 0))) & ~_full_turn(arm)
+    if np.any(blocked):
+        rows = np.any(blocked, axis=-1)
+        Jb = J[rows] * ~blocked[rows][..., None, :]
+        u2, s2, vt2 = np.linalg.svd(Jb, full_matrices=False)
+        tol2 = rank_tolerance(s2[..., :1], (m, n))
+        sub = _step_from_svd(u2, s2, vt2, tol2, e[rows], lam2[rows])
+        step = step.copy()
+        step[rows] = np.where(blocked[rows], 0.0, sub)
+    if opts.max_step_rad is not None:
+        peak = np.max(np.abs(step), axis=-1, keepdims=True)
+        step = step * np.minimum(1.0, opts.max_step_rad / np.maximum(peak, 1e-300))
+    return step, lam2, s_min
+
+
+def _lam2_one(opts: SolverOptions, s_min: float, e_weak: float) -> float:
+    """:func:`_lam2` for one target, in plain floats."""
+    if opts.solver == "pinv":
+        return 0.0
+    if opts.solver == "dls":
+        return opts.lam**2
+    ratio = min(1.0, s_min / opts.sigma0) if opts.sigma0 > 0 else 1.0
+    weak_step = e_weak / s_min if s_min > 0 else math.inf
+    fade = min(1.0, max(0.0, weak_step / opts.dq_ref_rad - 1.0))
+    return opts.lam_max**2 * (1.0 - ratio * ratio) * fade
+
+
+def _damped_from_svd_one(u, s, vt, e, lam2):
+    if lam2 > 0:
+        gain = s / (s * s + lam2)
+    else:
+        tol = max(u.shape[0], vt.shape[1]) * _EPS * s[0]
+        gain = np.divide(1.0, s, out=np.zeros_like(s), where=s > tol)
+    return vt.T @ (gain * (u.T @ e))
+
+
+def _step_one(arm: Arm, J, e, q, opts: SolverOptions, err: float, objective):
+    """:func:`_step_batch` for one target (J (m, n)), lean on numpy calls: the interactive path.
+
+    Returns ``(Δq, λ, σ_min)``.
+    """
+    m, n = J.shape
+    u, s, vt = np.linalg.svd(J, full_matrices=False)
+    s_min = float(s[-1])
+    lam2 = _lam2_one(opts, s_min, abs(float(u[:, -1] @ e)))
+    step = _damped_from_svd_one(u, s, vt, e, lam2)
+    if objective is not None and n > m:
+        tol = max(m, n) * _EPS * s[0]
+        rows = vt[s > tol]
+        z = objective.gain * objective.gradient(arm, q)
+        step = step + z - rows.T @ (rows @ z)
+    lo, hi, wrap = _limits_lists(arm)
+    ql, sl = q.tolist(), step.tolist()
+    blocked = [not wrap[i] and ((ql[i] <= lo[i] + 1e-12 and sl[i] < 0)
+                                or (ql[i] >= hi[i] - 1e-12 and sl[i] > 0)) for i in range(n)]
+    if any(blocked):
+        keep = np.array([not b for b in blocked], dtype=float)
+        u, s, vt = np.linalg.svd(J * keep, full_matrices=False)
+        step = _damped_from_svd_one(u, s, vt, e, lam2) * keep
+    if opts.max_step_rad is not None:
+        peak = float(np.max(np.abs(step)))
+        if peak > opts.max_step_rad:
+            step = step * (opts.max_step_rad / peak)
+    return step, math.sqrt(lam2), s_min
+
+
+_EPS = float(np.finfo(float).eps)
+
+
+def _limits_lists(arm: Arm):
+    """(lower, upper, wraps) as Python lists, cached on the kernel."""
+    kern = _kernel(arm)
+    if not hasattr(kern, "limits"):
+        kern.limits = (arm.lower_rad.tolist(), arm.upper_rad.tolist(), _full_turn(arm).tolist())
+    return kern.limits
+
+
+def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bool):
+    """The single-target loop on the scalar kernel. Returns (q, converged, k, err_p, err_o, hist).
+
+    The iteration count is the number of steps taken: the error is checked first, so a
+    start already within tolerance takes 0 iterations.
+    """
+    kern = _kernel(arm)
+    pd = arm.position_dim
+    pose = R_t is not None
+    if pose:
+        t_cols = tuple(tuple(float(v) for v in R_t[:, k]) for k in range(3))
+    p_t = [float(v) for v in p_t]
+    best, stall, hist = np.inf, 0, []
+    q = np.asarray(q, dtype=float)
+    for k in range(opts.max_iter + 1):
+        jv, jw, tip, rcols = kern(q.tolist())
+        e_list = [p_t[i] - tip[i] for i in range(pd)]
+        err_p = math.sqrt(sum(v * v for v in e_list))
+        err_o = 0.0
+        if pose:
+            e_o = rotation_vector_cols(*t_cols, *rcols)
+            err_o = math.sqrt(e_o[0] ** 2 + e_o[1] ** 2 + e_o[2] ** 2)
+            e_list.extend(e_o)
+            J = np.array([a + b for a, b in zip(jv, jw)]).T
+        else:
+            J = np.array(jv)[:, :pd].T
+        err = err_p + 0.1 * err_o  # 0.1 m per rad: a characteristic length for stall checks
+        converged = err_p < opts.tol_m and err_o < opts.tol_rad
+        if err < best * (1 - 1e-3):
+            stall = 0
+        else:
+            stall += 1
+        best = min(best, err)
+        if converged or stall >= opts.stall_iter or k == opts.max_iter:
+            if record:
+                s_min = float(np.linalg.svd(J, compute_uv=False)[-1])
+                hist.append(Iterate(q.copy(), err_p, err_o, 0.0, 0.0, s_min))
+            return q, converged, k, err_p, err_o, hist
+        step, lam, s_min = _step_one(arm, J, np.array(e_list), q, opts, err, objective)
+        if record:
+            hist.append(Iterate(q.copy(), err_p, err_o, lam, float(np.linalg.norm(step)), s_min))
+        q = _keep_in_limits(arm, q + step)
+    raise AssertionError("unreachable: the loop returns at k == max_iter")
+
+
+_KERNELS: dict[int, tuple[Arm, ChainKernel]] = {}
+
+
+def _kernel(arm: Arm) -> ChainKernel:
+    """The scalar kernel of ``arm``, built once per arm object."""
+    hit = _KERNELS.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        hit = (arm, ChainKernel(arm))
+        _KERNELS[id(arm)] = hit
+    return hit[1]
+
+
+@dataclass
+class _Batch:
+    """Working state of a batched solve."""
+
+    q: np.ndarray
+    p_t: np.ndarray
+    R_t: np.ndarray | None
+    iterations: np.ndarray
+    err_p: np.ndarray
+    err_o: np.ndarray
+    done: np.ndarray
+    converged: np.ndarray
+    best: np.ndarray
+    stall: np.ndarray
+
+
+def _run(arm: Arm, b: _Batch, opts: SolverOptions, task: str) -> None:
+    """The batched loop: every unfinished target takes a step together (masked)."""
+    pd = arm.position_dim
+    for k in range(opts.max_iter + 1):
+        act = ~b.done
+        if not np.any(act):
+            break
+        idx = np.flatnonzero(act)
+        q = b.q[idx]
+        J, T = jacobian_and_pose(arm, q, task)
+        e = b.p_t[idx] - T[:, :pd, 3]
+        err_p = np.linalg.norm(e, axis=-1)
+        err_o = np.zeros_like(err_p)
+        if task == "pose":
+            e_o = rotation_error(b.R_t[idx], T[:, :3, :3])
+            err_o = np.linalg.norm(e_o, axis=-1)
+            e = np.concatenate([e, e_o], axis=-1)
+        err = err_p + 0.1 * err_o
+        b.err_p[idx], b.err_o[idx], b.iterations[idx] = err_p, err_o, k
+        ok = (err_p < opts.tol_m) & (err_o < opts.tol_rad)
+        b.stall[idx] = np.where(err < b.best[idx] * (1 - 1e-3), 0, b.stall[idx] + 1)
+        b.best[idx] = np.minimum(b.best[idx], err)
+        stop = ok | (b.stall[idx] >= opts.stall_iter) | (k == opts.max_iter)
+        b.converged[idx[ok]] = True
+        b.done[idx[stop]] = True
+        go = ~stop
+        if np.any(go):
+            step, _, _ = _step_batch(arm, J[go], e[go], q[go], opts, err[go], None)
+            b.q[idx[go]] = _keep_in_limits(arm, q[go] + step)
+
+
+def check_target(arm: Arm, position, rotation) -> tuple[np.ndarray, np.ndarray | None, str]:
+    pd = arm.position_dim
+    p = check_finite("target", position, f"{pd} coordinates in m for {arm.name}")
+    if p.shape[-1:] != (pd,) or p.ndim > 2:
+        raise InvalidInput(f"{arm.name} takes targets of {pd} coordinates (m); got shape "
+                           f"{p.shape}")
+    if rotation is None:
+        return p, None, ("xy" if pd == 2 else "xyz")
+    if arm.task != "pose":
+        raise InvalidInput(f"{arm.name} solves position targets only; an orientation was given")
+    R = check_finite("target rotation", rotation, "a 3x3 rotation matrix")
+    if R.shape[-2:] != (3, 3):
+        raise InvalidInput(f"target rotation must be 3x3, got shape {R.shape}")
+    orth = np.abs(R @ np.swapaxes(R, -1, -2) - np.eye(3)).max()
+    if orth > 1e-6 or np.any(np.linalg.det(R) < 0):
+        raise InvalidInput(f"target rotation is not a proper rotation matrix "
+                           f"(|RRᵀ − I| = {orth:.2g}, det = {np.linalg.det(R)})")
+    return p, R, "pose"
+
+
+def closest_target(arm: Arm, p: np.ndarray, R: np.ndarray | None):
+    """The reach check, and a reachable stand-in target on the shell when the target is not."""
+    if R is None:
+        check = reach_of(arm, p)
+        if check.reachable:
+            return p, None
+        return check.closest_m, unreachable_message(arm, p, check)
+    d6 = arm.tool[:3, 3]
+    wc = p - R @ d6
+    check = wrist_reach_of(arm, wc)
+    if check.reachable:
+        return p, None
+    msg = unreachable_message(arm, wc, check, what="wrist center")
+    return check.closest_m + R @ d6, msg
+
+
+def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg) -> tuple:
+    in_limits = arm.within_limits(q)
+    at_limit = np.any((np.abs(q - arm.lower_rad) < 1e-9) | (np.abs(q - arm.upper_rad) < 1e-9),
+                      axis=-1)
+    if stand_in_msg is not None:
+        return Status.UNREACHABLE, stand_in_msg
+    if converged and in_limits:
+        return Status.CONVERGED, (f"converged in {iters} iterations, error "
+                                  f"{err_p * 1000:.3g} mm" + (f", {np.degrees(err_o):.3g}°"
+                                                             if err_o else ""))
+    why = "stopped improving" if iters < opts.max_iter else f"hit the cap of {opts.max_iter}"
+    err_text = f"{err_p * 1000:.3g} mm" + (f" and {np.degrees(err_o):.3g}°" if err_o else "")
+    if at_limit:
+        return Status.JOINT_LIMITS, (f"{opts.solver} {why} against a joint limit after {iters} "
+                                     f"iterations; error {err_text}")
+    return Status.NOT_CONVERGED, (f"{opts.solver} {why} after {iters} iterations; "
+                                  f"error {err_text} (tolerance {opts.tol_m * 1000:.3g} mm)")
+
+
+def solve_numeric(arm: Arm, position, rotation=None, q0=None,
+                  options: SolverOptions | None = None,
+                  objective: NullSpaceObjective | None = None,
+                  history: bool = False) -> IKResult:
+    """Solve one target numerically from ``q0`` (the arm's home pose by default).
+
+    Args:
+        position: tool position [m]: 2 coordinates for planar arms, 3 otherwise.
+        rotation: optional 3x3 tool orientation (pose targets, arm6).
+        q0: the starting pose [rad] — the current pose, for interactive use.
+        objective: optional null-space objective (redundant arms).
+        history: record every iterate in ``IKResult.history``.
+
+    An unreachable target is solved toward the closest reachable point and reported as
+    ``unreachable`` with the miss distance in the message.
+    """
+    opts = options or SolverOptions()
+    p, R, task = check_target(arm, position, rotation)
+    if p.ndim != 1:
+        raise InvalidInput(f"solve_numeric takes one target; got shape {p.shape} "
+                           f"(use solve_numeric_batch)")
+    q_start = arm.home if q0 is None else check_q(arm, q0)
+    if q_start.ndim != 1:
+        raise InvalidInput(f"q0 must be one pose of {arm.dof} angles, got shape {q_start.shape}")
+    p_goal, stand_in = closest_target(arm, p, R)
+    starts = [_keep_in_limits(arm, q_start)]
+    if opts.restarts:
+        starts += list(seed_poses(arm, opts.restarts, p_goal, R))
+    total = 0
+    for start in starts:
+        q, converged, iters, _, _, hist = _solve_one(arm, p_goal, R, start, opts, objective,
+                                                     history)
+        total += iters
+        if converged and arm.within_limits(q):
+            break
+    # Report the error to the target the user asked for, not the stand-in.
+    T = fk_pose(arm, q)
+    err_p = safe_norm(p - T[: arm.position_dim, 3])
+    err_o = float(np.linalg.norm(rotation_error(R, T[:3, :3]))) if R is not None else 0.0
+    status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in)
+    return IKResult(status=status, q=q, iterations=total, error_m=err_p, error_rad=err_o,
+                    message=msg, solver=opts.solver,
+                    history=tuple(hist) if history else None, target_m=p)
+
+
+def _new_batch(arm, q0, p_t, R_t, task) -> _Batch:
+    B = q0.shape[0]
+    return _Batch(q=q0.astype(float).copy(), p_t=p_t, R_t=R_t,
+                  iterations=np.zeros(B, dtype=int), err_p=np.full(B, np.inf),
+                  err_o=np.zeros(B), done=np.zeros(B, bool), converged=np.zeros(B, bool),
+                  best=np.full(B, np.inf), stall=np.zeros(B, dtype=int))
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Batched numeric solve: one row per target."""
+
+    q: np.ndarray            # (B, n)
+    converged: np.ndarray    # (B,) bool, converged and within limits
+    iterations: np.ndarray   # (B,)
+    error_m: np.ndarray      # (B,)
+    error_rad: np.ndarray    # (B,)
+
+
+def solve_numeric_batch(arm: Arm, positions, rotations=None, q0=None,
+                        options: SolverOptions | None = None) -> BatchResult:
+    """Solve many reachable targets at once (every target iterates in lock-step, masked).
+
+    ``positions`` (B, 2|3) [m], ``rotations`` (B, 3, 3) or None, ``q0`` (B, n) or (n,) [rad].
+    Targets are not reach-checked here; call :func:`solve_numeric` for the full treatment.
+    """
+    opts = options or SolverOptions()
+    p, R, task = check_target(arm, positions, rotations)
+    p = np.atleast_2d(p)
+    B = p.shape[0]
+    q_start = arm.home if q0 is None else check_q(arm, q0)
+    q_start = np.broadcast_to(q_start, (B, arm.dof))
+    b = _new_batch(arm, _keep_in_limits(arm, q_start), p, R, task)
+    _run(arm, b, opts, task)
+    for r in range(opts.restarts):
+        failed = np.flatnonzero(~(b.converged & arm.within_limits(b.q)))
+        if failed.size == 0:
+            break
+        seeds = np.stack([seed_poses(arm, r + 1, p[i], None if R is None else R[i])[r]
+                          for i in failed])
+        sub = _new_batch(arm, seeds, p[failed], None if R is None else R[failed], task)
+        _run(arm, sub, opts, task)
+        for name in ("q", "converged", "err_p", "err_o"):
+            getattr(b, name)[failed] = getattr(sub, name)
+        b.iterations[failed] += sub.iterations
+    return BatchResult(q=b.q, converged=b.converged & arm.within_limits(b.q),
+                       iterations=b.iterations, error_m=b.err_p, error_rad=b.err_o)
+
+
+def null_space_step(arm: Arm, q, z, step_rad: float) -> tuple[np.ndarray, np.ndarray]:
+    """A first-order self-motion step: ``Δq = step · N z / ‖N z‖`` with ``N = I − J⁺J``.
+
+    Returns ``(direction N z, Δq)``. The tool moves only to second order in the step.
+    """
+    q = check_q(arm, q)
+    z = check_finite("z", z, f"{arm.dof} numbers")
+    N = null_space_projector(position_jacobian(arm, q))
+    direction = N @ z
+    norm = np.linalg.norm(direction)
+    if norm < 1e-12:
+        raise InvalidInput(f"z = {z} has no component in the null space at this pose "
+                           f"(the arm has {arm.dof - arm.position_dim} redundant DOF here)")
+    return direction, step_rad * direction / norm
+
+
+def self_motion(arm: Arm, q, step_rad: float, correct: bool = True) -> tuple[np.ndarray, float]:
+    """Swing a redundant arm by ``step_rad`` along its null space while the tool stays put.
+
+    The direction is the null-space basis vector (sign: positive sum of components). With
+    ``correct`` a few pseudoinverse corrections pull the tool back onto its start point.
+    Returns ``(q_new, tool drift [m])``.
+    """
+    q = check_q(arm, q)
+    J = position_jacobian(arm, q)
+    if arm.dof <= J.shape[0]:
+        raise InvalidInput(f"{arm.name} has no redundancy for a {J.shape[0]}-D position task")
+    _, _, vt = np.linalg.svd(J)
+    v = vt[-1]
+    v = v if v.sum() >= 0 else -v
+    tip0 = fk_pose(arm, q)[: arm.position_dim, 3]
+    q_new = _keep_in_limits(arm, q + step_rad * v)
+    if correct:
+        for _ in range(5):
+            T = fk_pose(arm, q_new)
+            e = tip0 - T[: arm.position_dim, 3]
+            if np.linalg.norm(e) < 1e-12:
+                break
+            q_new = _keep_in_limits(arm, q_new + damped_step(position_jacobian(arm, q_new), e))
+    drift = float(np.linalg.norm(fk_pose(arm, q_new)[: arm.position_dim, 3] - tip0))
+    return q_new, drift
+
+
+def with_options(options: SolverOptions | None, **changes) -> SolverOptions:
+    """A copy of ``options`` (defaults if None) with some fields changed."""
+    return replace(options or SolverOptions(), **changes)

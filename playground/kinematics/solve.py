@@ -1,0 +1,105 @@
+"""One entry point for every solver: analytic closed forms or numeric iteration.
+
+>>> from dataclasses import replace
+
+from dataclasses import replace
+
+import numpy as np
+>>> from playground.kinematics.arm import get_arm
+>>> r = solve(get_arm("planar2"), [0.212028, 0.244889], solver="analytic", branch="down")
+>>> r.status.value, np.round(np.degrees(r.q), 3).tolist()
+('converged', [30.0, 45.0])
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .arm import Arm
+from .errors import InvalidInput
+from .fk import check_q, fk_pose
+from .numeric import (
+    IKResult,
+    NullSpaceObjective,
+    SolverOptions,
+    Status,
+    check_target,
+    closest_target,
+    solve_numeric,
+    with_options,
+)
+from .rotations import rotation_error
+from .select import choose
+from .workspace import safe_norm
+
+ALL_SOLVERS = ("analytic", "pinv", "dls", "adaptive")
+ANALYTIC_ARMS = ("planar2", "desk3", "arm6")
+DEFAULT_SOLVER = "adaptive"
+BRANCH_CHOICES = ("nearest", "up", "down", "all")
+
+
+def default_options(solver: str = DEFAULT_SOLVER, **changes) -> SolverOptions:
+    """The playground's tuned options: the textbook iteration plus a 0.5 rad step cap (a trust
+    region against wild Newton steps) and 4 nearest-seed restarts for cold starts.
+    ``SolverOptions()`` itself is the plain textbook method (no cap, no restarts)."""
+    return replace(SolverOptions(solver=solver, max_step_rad=0.5, restarts=4), **changes)
+
+
+def solve(arm: Arm, position, rotation=None, *, solver: str = DEFAULT_SOLVER, q0=None,
+          branch: str = "nearest", options: SolverOptions | None = None,
+          objective: NullSpaceObjective | None = None, history: bool = False) -> IKResult:
+    """Solve a target with ``solver`` (``analytic``, ``pinv``, ``dls`` or ``adaptive``).
+
+    ``branch`` applies to analytic solves: ``nearest`` (to ``q0``), a branch name, or ``all``
+    (every solution listed in the result; ``q`` is the nearest one). Numeric solves start
+    from ``q0`` (the home pose by default).
+    """
+    if solver not in ALL_SOLVERS:
+        raise InvalidInput(f"unknown solver {solver!r}; expected one of {', '.join(ALL_SOLVERS)}")
+    if solver != "analytic":
+        opts = with_options(options or default_options(solver), solver=solver)
+        return solve_numeric(arm, position, rotation, q0=q0, options=opts,
+                             objective=objective, history=history)
+    return solve_analytic(arm, position, rotation, q0=q0, branch=branch)
+
+
+def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
+                   branch: str = "nearest") -> IKResult:
+    """Closed-form solve (planar2, desk3, arm6); out-of-reach targets get the closest pose."""
+    from .analytic import analytic_solutions
+
+    if arm.name not in ANALYTIC_ARMS:
+        raise InvalidInput(f"{arm.name} has no closed-form solver; arms with one: "
+                           f"{', '.join(ANALYTIC_ARMS)} (use pinv, dls or adaptive)")
+    p, R, _ = check_target(arm, position, rotation)
+    if arm.name == "arm6" and R is None:
+        raise InvalidInput("arm6's closed form needs a full pose: give an orientation "
+                           "(--rpy R P Y), or use a numeric solver for a position target")
+    current = arm.home if q0 is None else check_q(arm, q0)
+    stand_in, miss_msg = closest_target(arm, p, R)
+    # The stand-in lies on the reach shell (within REACH_TOL_M), so it always has solutions.
+    solutions = analytic_solutions(arm, stand_in, R)
+    prefer = "nearest" if branch == "all" else branch
+    chosen = choose(arm, solutions, current=current, prefer=prefer)
+    if chosen is None:
+        # No solution within the limits: keep the nearest one for display, say so.
+        q = min(solutions, key=lambda s: float(np.linalg.norm(s.q - current))).q \
+            if solutions else current.copy()
+        status = Status.UNREACHABLE if miss_msg else Status.JOINT_LIMITS
+        msg = miss_msg or (f"no {'' if prefer == 'nearest' else prefer + ' '}solution of "
+                           f"{arm.name} is within the joint limits")
+        return _result(arm, q, p, R, status, msg, solutions, None)
+    status = Status.UNREACHABLE if miss_msg else Status.CONVERGED
+    msg = miss_msg or f"{len(solutions)} solutions; chose {chosen.branch}"
+    return _result(arm, chosen.q, p, R, status, msg, solutions, chosen.branch)
+
+
+def _result(arm, q, p, R, status, msg, solutions, branch) -> IKResult:
+    T = fk_pose(arm, q)
+    err_p = safe_norm(p - T[: arm.position_dim, 3])
+    err_o = float(np.linalg.norm(rotation_error(R, T[:3, :3]))) if R is not None else 0.0
+    return IKResult(status=status, q=np.asarray(q, dtype=float), iterations=0, error_m=err_p,
+                    error_rad=err_o, message=msg, solver="analytic",
+                    solutions=tuple(solutions), branch=branch, target_m=p)
