@@ -71,13 +71,26 @@ class SolverOptions:
                                f"{', '.join(SOLVERS)} (or 'analytic')")
         for name in ("lam", "tol_m", "tol_rad", "sigma0", "lam_max", "dq_ref_rad"):
             v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
+            if not (_is_real(v) and np.isfinite(v) and v >= 0):
                 raise InvalidInput(f"{name} must be a finite number ≥ 0, got {v!r}")
         if self.tol_m <= 0 or self.tol_rad <= 0:
             raise InvalidInput(f"tolerances must be > 0, got tol_m={self.tol_m}, "
                                f"tol_rad={self.tol_rad}")
-        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
-            raise InvalidInput(f"max_iter must be a whole number ≥ 1, got {self.max_iter!r}")
+        if self.dq_ref_rad <= 0:   # the adaptive law divides by it
+            raise InvalidInput(f"dq_ref_rad must be > 0, got {self.dq_ref_rad!r}")
+        cap = self.max_step_rad
+        if cap is not None and not (_is_real(cap) and np.isfinite(cap) and cap > 0):
+            raise InvalidInput(f"max_step_rad must be None (no cap) or a finite number > 0, "
+                               f"got {cap!r}")
+        for name, least in (("max_iter", 1), ("stall_iter", 1), ("restarts", 0)):
+            v = getattr(self, name)
+            if not (_is_real(v) and np.isfinite(v) and int(v) == v and v >= least):
+                raise InvalidInput(f"{name} must be a whole number ≥ {least}, got {v!r}")
+
+
+def _is_real(v) -> bool:
+    """A real number (not a bool, string or array) that the checks above can compare."""
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
 
 
 @dataclass(frozen=True)
@@ -508,7 +521,12 @@ def closest_target(arm: Arm, p: np.ndarray, R: np.ndarray | None):
     return check.closest_m + R @ d6, msg
 
 
-def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg) -> tuple:
+def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg,
+            hit_cap: bool | None = None) -> tuple:
+    """(status, message). ``iters`` is the total over every start; ``hit_cap`` says whether
+    the attempt whose ``q`` is reported stopped at the cap (default: ``iters ≥ max_iter``)."""
+    if hit_cap is None:
+        hit_cap = iters >= opts.max_iter
     in_limits = arm.within_limits(q)
     at_limit = np.any((np.abs(q - arm.lower_rad) < 1e-9) | (np.abs(q - arm.upper_rad) < 1e-9),
                       axis=-1)
@@ -518,7 +536,7 @@ def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg) -> 
         return Status.CONVERGED, (f"converged in {iters} iterations, error "
                                   f"{err_p * 1000:.3g} mm" + (f", {np.degrees(err_o):.3g}°"
                                                              if err_o else ""))
-    why = "stopped improving" if iters < opts.max_iter else f"hit the cap of {opts.max_iter}"
+    why = f"hit the cap of {opts.max_iter}" if hit_cap else "stopped improving"
     err_text = f"{err_p * 1000:.3g} mm" + (f" and {np.degrees(err_o):.3g}°" if err_o else "")
     if at_limit:
         return Status.JOINT_LIMITS, (f"{opts.solver} {why} against a joint limit after {iters} "
@@ -555,18 +573,23 @@ def solve_numeric(arm: Arm, position, rotation=None, q0=None,
     starts = [_keep_in_limits(arm, q_start)]
     if opts.restarts:
         starts += list(seed_poses(arm, opts.restarts, p_goal, R))
-    total = 0
+    total, best = 0, None
     for start in starts:
-        q, converged, iters, _, _, hist = _solve_one(arm, p_goal, R, start, opts, objective,
-                                                     history)
-        total += iters
-        if converged and arm.within_limits(q):
+        attempt = _solve_one(arm, p_goal, R, start, opts, objective, history)
+        total += attempt[2]
+        ok = attempt[1] and bool(arm.within_limits(attempt[0]))
+        # Keep the best attempt, not the last: a restart that ends worse must not replace it.
+        if ok or best is None or attempt[3] + 0.1 * attempt[4] < best[3] + 0.1 * best[4]:
+            best = attempt
+        if ok:
             break
+    q, converged, iters, _, _, hist = best
     # Report the error to the target the user asked for, not the stand-in.
     T = fk_pose(arm, q)
     err_p = safe_norm(p - T[: arm.position_dim, 3])
     err_o = float(np.linalg.norm(rotation_error(R, T[:3, :3]))) if R is not None else 0.0
-    status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in)
+    status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in,
+                          hit_cap=iters >= opts.max_iter)
     return IKResult(status=status, q=q, iterations=total, error_m=err_p, error_rad=err_o,
                     message=msg, solver=opts.solver,
                     history=tuple(hist) if history else None, target_m=p)
@@ -614,8 +637,11 @@ def solve_numeric_batch(arm: Arm, positions, rotations=None, q0=None,
                           for i in failed])
         sub = _new_batch(arm, seeds, p[failed], None if R is None else R[failed], task)
         _run(arm, sub, opts, task)
+        # Take a restart's answer where it succeeded or at least ended closer, as solve_numeric.
+        take = ((sub.converged & arm.within_limits(sub.q))
+                | (sub.err_p + 0.1 * sub.err_o < b.err_p[failed] + 0.1 * b.err_o[failed]))
         for name in ("q", "converged", "err_p", "err_o"):
-            getattr(b, name)[failed] = getattr(sub, name)
+            getattr(b, name)[failed[take]] = getattr(sub, name)[take]
         b.iterations[failed] += sub.iterations
     return BatchResult(q=b.q, converged=b.converged & arm.within_limits(b.q),
                        iterations=b.iterations, error_m=b.err_p, error_rad=b.err_o)

@@ -24,11 +24,21 @@ from .errors import UnreachableTarget
 REACH_TOL_M = 1e-9
 
 
+_FLOAT_MAX = float(np.finfo(float).max)
+
+
 def safe_norm(v) -> float:
-    """‖v‖ without overflow for absurdly far points (|v| ~ 1e200 m): scale, then measure."""
+    """‖v‖ without overflow for absurdly far points (|v| ~ 1e200 m): scale, then measure.
+
+    A norm beyond the largest float (finite coordinates near 1.8e308) saturates there rather
+    than becoming inf: nothing non-finite leaves the core for finite input.
+    """
     v = np.asarray(v, dtype=float)
     big = float(np.max(np.abs(v))) if v.size else 0.0
-    return big * float(np.linalg.norm(v / big)) if big > 0 else 0.0
+    if not big > 0:
+        return 0.0
+    with np.errstate(over="ignore"):
+        return min(big * float(np.linalg.norm(v / big)), _FLOAT_MAX)
 
 
 def _num(v: float) -> str:
@@ -80,7 +90,11 @@ def format_point(point) -> str:
 
 
 def _mm(v_m: float) -> str:
-    return f"{v_m * 1000:.1f}" if v_m < 1e6 else f"{v_m * 1000:.3e}"
+    if v_m < 1e6:
+        return f"{v_m * 1000:.1f}"
+    # v_m · 1000 overflows to inf beyond ~1.8e305 m: shift the exponent in the text instead.
+    mantissa, exponent = f"{v_m:.3e}".split("e")
+    return f"{mantissa}e{int(exponent) + 3:+03d}"
 
 
 def unreachable_message(arm: Arm, point, check: ReachCheck, what: str = "target") -> str:

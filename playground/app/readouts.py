@@ -1,0 +1,88 @@
+"""The readout panel: the numbers of the current solve, as a small HTML table.
+
+Labels use the article's symbols (σ1, σ2, κ, w, det J, λ). Every value cell carries an ``id``
+(``ro-<name>``) so a browser test can find it; a figure that is infinite at a singularity is
+shown as ∞, never as NaN.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..kinematics.metrics import Metrics
+from ..kinematics.numeric import IKResult, Status
+
+STATUS_TEXT = {
+    Status.CONVERGED: "converged",
+    Status.UNREACHABLE: "out of reach",
+    Status.NOT_CONVERGED: "not converged",
+    Status.JOINT_LIMITS: "stuck at a joint limit",
+}
+
+
+def fmt(v: float | None, spec: str) -> str:
+    """``v`` formatted with ``spec``; ∞ for infinities, — for missing values."""
+    if v is None:
+        return "—"
+    if math.isinf(v):
+        return "∞"
+    if math.isnan(v):  # never expected: the core reports singularities as inf
+        return "—"
+    return format(v, spec)
+
+
+@dataclass(frozen=True)
+class Readout:
+    """Everything the panel shows for one solve."""
+
+    arm_name: str
+    joint_names: tuple[str, ...]
+    target_m: tuple[float, ...]
+    result: IKResult
+    metrics: Metrics
+    solve_ms: float
+    lam_used: float | None
+    drift_mm: float | None = None
+
+
+def readout_html(r: Readout) -> str:
+    m, res = r.metrics, r.result
+    status = STATUS_TEXT[res.status]
+    bad = res.status is not Status.CONVERGED
+    rows: list[tuple[str, str, str, bool]] = []  # (id, label, value, highlight)
+    rows.append(("target", "target", "(" + ", ".join(f"{v:.4f}" for v in r.target_m) + ") m",
+                 False))
+    for name, q in zip(r.joint_names, np.degrees(res.q)):
+        rows.append((f"q-{name}", name, f"{q + 0.0:8.3f}°", False))
+    for i, s in enumerate(m.sigma):
+        rows.append((f"sigma{i + 1}", f"σ{i + 1}", f"{s:.6f}", False))
+    rows.append(("kappa", "κ = σ1/σmin", fmt(m.condition, ".1f"), m.singular))
+    rows.append(("w", "manipulability w", f"{m.manipulability:.7f}", False))
+    if m.det is not None:
+        rows.append(("det", "det J", f"{m.det:.7f}", False))
+    rows.append(("degmm", "°/mm (weakest)", fmt(m.deg_per_mm_worst, ".3f"), False))
+    rows.append(("speed", f"1 mm step at {m.rate_hz:g} Hz",
+                 f"{fmt(m.step_speed_deg_s, ',.0f')} °/s (servo {m.servo_limit_deg_s:g})",
+                 m.over_servo_limit))
+    rows.append(("status", "status", status, bad))
+    rows.append(("iterations", "iterations", str(res.iterations), False))
+    rows.append(("error", "residual", f"{res.error_m * 1000:.4g} mm", False))
+    if r.lam_used is not None:
+        rows.append(("lambda", "λ (last step)", f"{r.lam_used:.4f}", False))
+    if r.drift_mm is not None:
+        rows.append(("drift", "tip drift (self-motion)", f"{r.drift_mm:.6f} mm", False))
+    rows.append(("time", "solve time", f"{r.solve_ms:.2f} ms", False))
+    cells = "".join(
+        f'<tr><td style="padding:1px 8px 1px 0;color:#555">{html.escape(label)}</td>'
+        f'<td id="ro-{rid}" style="font-family:monospace;text-align:right;'
+        f'{"background:#fee2e2;color:#991b1b;font-weight:600;" if hi else ""}">'
+        f"{html.escape(value)}</td></tr>"
+        for rid, label, value, hi in rows)
+    message = (f'<div id="ro-message" style="margin-top:4px;color:{"#991b1b" if bad else "#166534"}">'
+               f"{html.escape(res.message)}</div>")
+    return (f'<div id="readouts" style="font-size:0.85em"><table style="width:100%">{cells}'
+            f"</table>{message}</div>")

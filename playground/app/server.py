@@ -1,0 +1,145 @@
+"""The playground's server: viser bound to loopback, one session per browser tab, one worker.
+
+``serve()`` is what ``ik-playground`` (and ``make run``) start. The worker thread is the only
+place that solves: viser's callbacks just record requests (see :mod:`.session`).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import sys
+import threading
+import time
+import traceback
+
+import viser
+
+from ..kinematics.arm import get_arm
+from .session import Session
+
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+class LocalOnlyViserServer(viser.ViserServer):
+    """A viser server that never opens a public share link, whoever asks for one."""
+
+    def request_share_url(self, verbose: bool = True) -> None:
+        print("ik-playground: refused a request for a public share link", file=sys.stderr)
+        return None
+
+    def disconnect_share_url(self) -> None:
+        return None
+
+
+class Worker:
+    """One thread that solves the newest request of every session that has one.
+
+    ``notify(session)`` marks a session dirty; the thread takes dirty sessions in arrival
+    order and calls ``session.process()``, which solves only the newest settings. A session
+    that changes again while being solved is simply marked dirty again — requests are never
+    queued, so a burst of 30 dragging clients cannot build a backlog.
+    """
+
+    def __init__(self) -> None:
+        self._dirty: dict[int, Session] = {}
+        self._cv = threading.Condition()
+        self._stop = False
+        self.errors = 0
+        self._thread = threading.Thread(target=self._run, name="ik-solver", daemon=True)
+        self._thread.start()
+
+    def notify(self, session: Session) -> None:
+        with self._cv:
+            self._dirty[id(session)] = session
+            self._cv.notify()
+
+    def forget(self, session: Session) -> None:
+        with self._cv:
+            self._dirty.pop(id(session), None)
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while not self._dirty and not self._stop:
+                    self._cv.wait()
+                if self._stop:
+                    return
+                key = next(iter(self._dirty))
+                session = self._dirty.pop(key)
+            try:
+                session.process()
+            except Exception:  # a bug must not kill the worker for every other tab
+                self.errors += 1
+                traceback.print_exc()
+
+
+class Playground:
+    """The viser server, the worker and the sessions, wired together."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2"):
+        get_arm(arm_name)  # fail early, with the list of known arms
+        self.arm_name = arm_name
+        self.server = LocalOnlyViserServer(host=host, port=port, verbose=False)
+        self.server.gui.configure_theme(show_share_button=False, control_width="large",
+                                        titlebar_content=None)
+        self.server.scene.set_up_direction("+z")
+        self.worker = Worker()
+        self.sessions: dict[int, Session] = {}
+        self._lock = threading.Lock()
+        self.server.on_client_connect(self._connect)
+        self.server.on_client_disconnect(self._disconnect)
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        session = Session(client, self.arm_name, self.worker.notify)
+        with self._lock:
+            self.sessions[client.client_id] = session
+        self.worker.notify(session)
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        with self._lock:
+            session = self.sessions.pop(client.client_id, None)
+        if session is not None:
+            self.worker.forget(session)
+
+    def stop(self) -> None:
+        self.worker.stop()
+        self.server.stop()
+
+
+def is_loopback(host: str) -> bool:
+    if host in LOOPBACK_HOSTS:
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2") -> int:
+    """Run the playground until Ctrl-C."""
+    if not is_loopback(host):
+        print(f"ik-playground: WARNING: binding {host}: anyone who can reach port {port} can "
+              f"steer the arm (and, with a hardware mirror, the servos). There is no login.",
+              file=sys.stderr)
+    app = Playground(host, port, arm_name)
+    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+    print(f"ik-playground: open http://{shown}:{app.port}/ in a browser (Ctrl-C stops)",
+          flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        print("\nik-playground: stopped", file=sys.stderr)
+    finally:
+        app.stop()
+    return 0

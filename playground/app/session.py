@@ -1,0 +1,425 @@
+"""One browser tab's playground: its arm, target, settings, scene and panels.
+
+Threading (viser runs plain ``def`` callbacks on a thread pool, possibly out of order): every
+callback only records the newest request in :attr:`Session.settings` and asks the worker to
+look at this session. The worker (:class:`~playground.app.server.Worker`) calls
+:meth:`Session.process`, which solves the newest settings and pushes the whole update inside
+``client.atomic()``. Settings that arrive while a solve runs replace each other; only the
+newest is ever solved, so nothing queues up. Values the worker writes into GUI handles fire
+their callbacks with ``client_id`` None; those are ignored.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+import viser
+
+from ..kinematics.arm import PRESETS, Arm, get_arm
+from ..kinematics.errors import PlaygroundError
+from ..kinematics.fk import fk_pose
+from ..kinematics.metrics import metrics
+from ..kinematics.numeric import (
+    IKResult,
+    NullSpaceObjective,
+    SolverOptions,
+    Status,
+    self_motion,
+)
+from ..kinematics.rotations import matrix_to_wxyz, wxyz_to_matrix
+from ..kinematics.solve import ANALYTIC_ARMS, solve
+from . import scene as sc
+from .readouts import Readout, readout_html
+
+SOLVER_LABELS = {"adaptive": "adaptive DLS", "dls": "DLS (fixed λ)", "pinv": "pseudoinverse",
+                 "analytic": "analytic"}
+OBJECTIVES = ("none", "limits", "manipulability", "obstacle")
+PLOT_SECONDS = 10.0
+ELLIPSE_SCALE_M = 0.25      # a 1 m/rad semi-axis of the velocity ellipse is drawn 0.25 m long
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The newest request of one session: what the user has asked for, nothing computed."""
+
+    arm: str
+    target_m: tuple[float, float, float]
+    target_wxyz: tuple[float, float, float, float]
+    solver: str = "adaptive"
+    lam: float = 0.04
+    max_iter: int = 100
+    tol_m: float = 1e-6
+    branch: str = "nearest"
+    objective: str = "none"
+    gain: float = 0.5
+    obstacle_m: tuple[float, float, float] = (0.12, 0.12, 0.0)
+    self_motion_rad: float = 0.0
+    show_ghosts: bool = True
+    show_ellipse: bool = True
+    reset: int = 0
+
+
+def home_settings(arm: Arm, **changes) -> Settings:
+    """Settings with the target at the arm's home tool pose."""
+    T = fk_pose(arm, arm.home)
+    solver = "analytic" if arm.name in ("planar2",) else "adaptive"
+    base = Settings(arm=arm.name, target_m=tuple(float(v) for v in T[:3, 3]),
+                    target_wxyz=tuple(float(v) for v in matrix_to_wxyz(T[:3, :3])),
+                    solver=solver)
+    return replace(base, **changes)
+
+
+class Session:
+    """The state and the views of one connected browser tab."""
+
+    def __init__(self, client: viser.ClientHandle, arm_name: str,
+                 notify: Callable[[Session], None]):
+        self.client = client
+        self._notify = notify
+        self._lock = threading.Lock()
+        arm = get_arm(arm_name)
+        self.settings = home_settings(arm)
+        self.version = 1
+        self.solved_version = 0
+        self.arm: Arm | None = None
+        self.q = arm.home.copy()
+        self.last_result: IKResult | None = None
+        self.last_readout: Readout | None = None
+        self.listeners: list[Callable[[Session, IKResult], None]] = []
+        self._reset_seen = 0
+        self._t0 = time.perf_counter()
+        self._hist: deque = deque(maxlen=400)
+        self._build_gui()
+        self._build_scene(arm)
+
+    # --- requests (called from viser's callback threads) ----------------------------------
+
+    def request(self, **changes) -> None:
+        """Record a change of settings and wake the worker; never solves here."""
+        with self._lock:
+            self.settings = replace(self.settings, **changes)
+            self.version += 1
+        self._notify(self)
+
+    def snapshot(self) -> tuple[Settings, int]:
+        with self._lock:
+            return self.settings, self.version
+
+    # --- GUI -------------------------------------------------------------------------------
+
+    def _build_gui(self) -> None:
+        gui = self.client.gui
+        s = self.settings
+        with gui.add_folder("Arm"):
+            self.arm_dd = gui.add_dropdown("arm", tuple(PRESETS), initial_value=s.arm)
+            self.reset_btn = gui.add_button("reset")
+        with gui.add_folder("Solver"):
+            self.solver_dd = gui.add_dropdown("solver", tuple(SOLVER_LABELS.values()),
+                                              initial_value=SOLVER_LABELS[s.solver])
+            self.lam_sl = gui.add_slider("λ", min=0.0, max=0.1, step=0.001,
+                                         initial_value=s.lam,
+                                         hint="damping: DLS uses it as λ, adaptive as λ_max; "
+                                              "0 makes DLS the pseudoinverse")
+            self.iter_sl = gui.add_slider("max iterations", min=1, max=200, step=1,
+                                          initial_value=s.max_iter,
+                                          hint="1 = one Newton step per frame: watch it fight")
+            self.tol_dd = gui.add_dropdown("tolerance", ("1e-3 m", "1e-4 m", "1e-5 m", "1e-6 m",
+                                                         "1e-8 m"), initial_value="1e-6 m")
+            self.branch_dd = gui.add_dropdown("branch", ("nearest", "up", "down"),
+                                              initial_value=s.branch,
+                                              hint="analytic solves: which elbow; nearest "
+                                                   "keeps the current one")
+        with gui.add_folder("Readouts"):
+            self.readout = gui.add_html("<div id='readouts'>solving…</div>")
+        with gui.add_folder("Plots", expand_by_default=False):
+            self.sigma_plot = gui.add_uplot(
+                data=(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)),
+                series=({"label": "t [s]"}, {"label": "σ1", "stroke": "#2563eb", "width": 1.5},
+                        {"label": "σ2", "stroke": "#dc2626", "width": 1.5},
+                        {"label": "w", "stroke": "#16a34a", "width": 1.5}),
+                scales={"x": {"time": False}}, title="σ1, σ2, w while dragging", aspect=1.6)
+            self.err_plot = gui.add_uplot(
+                data=(np.arange(2.0), np.ones(2)),
+                series=({"label": "iteration"}, {"label": "error [mm]", "stroke": "#9333ea",
+                                                  "width": 1.5}),
+                scales={"x": {"time": False}, "y": {"distr": 3}},
+                title="error per iteration (last numeric solve)", aspect=1.6)
+        with gui.add_folder("Redundancy"):
+            self.obj_dd = gui.add_dropdown("null-space objective", OBJECTIVES,
+                                           initial_value="none")
+            self.gain_sl = gui.add_slider("gain", min=0.0, max=2.0, step=0.05,
+                                          initial_value=self.settings.gain)
+            self.self_sl = gui.add_slider("self-motion [rad]", min=-1.5, max=1.5, step=0.01,
+                                          initial_value=0.0,
+                                          hint="swing the joints along the null space; the "
+                                               "tip stays put")
+        with gui.add_folder("View"):
+            self.ghost_cb = gui.add_checkbox("other solutions (ghosts)", True)
+            self.ellipse_cb = gui.add_checkbox("manipulability ellipse", True)
+        self._wire_gui()
+
+    def _wire_gui(self) -> None:
+        labels_to_solver = {v: k for k, v in SOLVER_LABELS.items()}
+
+        def on(handle, fn):
+            @handle.on_update
+            def _(event: viser.GuiEvent) -> None:
+                if event.client_id is None:  # written by the worker, not the user
+                    return
+                fn(event.target.value)
+
+        on(self.arm_dd, lambda v: self.request(**_arm_change(v)))
+        on(self.solver_dd, lambda v: self.request(solver=labels_to_solver[v]))
+        on(self.lam_sl, lambda v: self.request(lam=float(v)))
+        on(self.iter_sl, lambda v: self.request(max_iter=int(v)))
+        on(self.tol_dd, lambda v: self.request(tol_m=float(v.split()[0])))
+        on(self.branch_dd, lambda v: self.request(branch=v))
+        on(self.obj_dd, lambda v: self.request(objective=v))
+        on(self.gain_sl, lambda v: self.request(gain=float(v)))
+        on(self.self_sl, lambda v: self.request(self_motion_rad=float(v)))
+        on(self.ghost_cb, lambda v: self.request(show_ghosts=bool(v)))
+        on(self.ellipse_cb, lambda v: self.request(show_ellipse=bool(v)))
+
+        @self.reset_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self.request(reset=self.settings.reset + 1)
+
+    # --- scene -----------------------------------------------------------------------------
+
+    def _build_scene(self, arm: Arm) -> None:
+        """(Re)create every scene node for ``arm``; the gizmo's axes depend on the arm."""
+        scene = self.client.scene
+        if self.arm is not None:
+            for h in self._scene_nodes:
+                h.remove()
+            self.visual.remove()
+            for g in self.ghosts:
+                g.remove()
+        self.arm = arm
+        planar = arm.task == "xy"
+        r = arm.reach.outer_m
+        nodes = []
+        nodes.append(scene.add_grid("/ground", width=3 * r, height=3 * r, cell_size=r / 10,
+                                    section_size=r / 2, position=(0.0, 0.0, -0.001)))
+        nodes.append(scene.add_box("/base", color=(71, 85, 105),
+                                   dimensions=(0.12 * r, 0.12 * r, 0.04 * r),
+                                   position=(0.0, 0.0, -0.02 * r)))
+        self.visual = sc.ArmVisual(scene, arm, "/arm", opacity=None, show_frame=True)
+        n_ghosts = {"planar2": 1, "desk3": 3, "arm6": 7}.get(arm.name, 0)
+        self.ghosts = [sc.ArmVisual(scene, arm, f"/ghost{i}", opacity=0.25, color=sc.GHOST_COLOR)
+                       for i in range(n_ghosts)]
+        if planar:
+            for name, radius in (("outer", arm.reach.outer_m), ("inner", arm.reach.inner_m)):
+                if radius > 0:
+                    seg = sc.circle_segments(arm.reach.center_m, radius)
+                    nodes.append(scene.add_line_segments(f"/reach/{name}", seg,
+                                                         sc.colors_for(seg, sc.REACH_COLOR),
+                                                         thickness=2.0,
+                                                         thickness_units="screen"))
+        seg = sc.circle_segments((0, 0, 0), 0.01)
+        self.ellipse = scene.add_line_segments("/ellipse", seg, sc.colors_for(seg,
+                                               sc.ELLIPSE_COLOR), thickness=2.5,
+                                               thickness_units="screen")
+        self.miss_line = scene.add_line_segments("/miss", np.zeros((1, 2, 3), np.float32),
+                                                 sc.colors_for(np.zeros((1, 2, 3)),
+                                                               sc.TARGET_BAD),
+                                                 thickness=2.0, thickness_units="screen",
+                                                 visible=False)
+        nodes += [self.ellipse, self.miss_line]
+        s = self.settings
+        self.target_mark = scene.add_icosphere("/target_mark", radius=0.02 * r / 0.35,
+                                               color=sc.TARGET_OK, subdivisions=2)
+        self.gizmo = scene.add_transform_controls(
+            "/target", scale=0.35 * r, position=s.target_m, wxyz=s.target_wxyz,
+            active_axes=(True, True, not planar), disable_rotations=arm.task != "pose",
+            disable_sliders=False, depth_test=False)
+        self.obstacle = scene.add_icosphere("/obstacle", radius=0.02, color=(239, 68, 68),
+                                            position=s.obstacle_m, visible=False)
+        self.obstacle_gizmo = scene.add_transform_controls(
+            "/obstacle_ctl", scale=0.1, position=s.obstacle_m, active_axes=(True, True, False),
+            disable_rotations=True, visible=False)
+        nodes += [self.target_mark, self.gizmo, self.obstacle, self.obstacle_gizmo]
+        self._scene_nodes = nodes
+
+        @self.gizmo.on_update
+        def _(event: viser.TransformControlsEvent) -> None:
+            t = event.target
+            self.request(target_m=tuple(float(v) for v in t.position),
+                         target_wxyz=tuple(float(v) for v in t.wxyz), self_motion_rad=0.0)
+
+        @self.obstacle_gizmo.on_update
+        def _(event: viser.TransformControlsEvent) -> None:
+            self.request(obstacle_m=tuple(float(v) for v in event.target.position))
+
+        self.client.camera.position = (0.2 * r, -1.6 * r, 1.7 * r) if planar \
+            else (1.8 * r, -1.8 * r, 1.4 * r)
+        self.client.camera.look_at = (0.0, 0.0, 0.0) if planar else (0.0, 0.0, 0.3 * r)
+        self.client.camera.up_direction = (0.0, 0.0, 1.0)
+
+    # --- the worker's side -------------------------------------------------------------------
+
+    def process(self) -> None:
+        """Solve the newest settings and push scene + readouts (worker thread only)."""
+        s, version = self.snapshot()
+        if version == self.solved_version:
+            return
+        arm_changed = self.arm is None or s.arm != self.arm.name
+        if arm_changed or s.reset != self._reset_seen:
+            self._reset_seen = s.reset
+            s = self._apply_reset(get_arm(s.arm), rebuild=arm_changed)
+        arm = self.arm
+        t0 = time.perf_counter()
+        result, drift_mm = self._solve(arm, s)
+        solve_ms = (time.perf_counter() - t0) * 1000
+        if not np.all(np.isfinite(result.q)):  # the core never does this; never show it
+            result = replace(result, q=self.q.copy())
+        m = metrics(arm, result.q)
+        readout = Readout(arm.name, arm.joint_names, s.target_m[: arm.position_dim], result, m,
+                          solve_ms, _last_lambda(result), drift_mm)
+        with self.client.atomic():
+            self._push(arm, s, result, m, readout)
+        self.q = result.q.copy()
+        self.last_result, self.last_readout = result, readout
+        self.solved_version = version
+        for listener in self.listeners:
+            listener(self, result)
+
+    def _apply_reset(self, arm: Arm, rebuild: bool) -> Settings:
+        """Back to the home pose (and, on an arm change, a fresh scene for the new arm)."""
+        if rebuild:
+            self._build_scene(arm)
+        self.q = arm.home.copy()
+        with self._lock:
+            keep = {k: getattr(self.settings, k) for k in ("show_ghosts", "show_ellipse",
+                                                           "reset", "lam", "max_iter", "tol_m")}
+            solver = self.settings.solver
+            if solver == "analytic" and arm.name not in ANALYTIC_ARMS:
+                solver = "adaptive"
+            self.settings = home_settings(arm, solver=solver, **keep)
+            s = self.settings
+        self.gizmo.position = s.target_m
+        self.gizmo.wxyz = s.target_wxyz
+        self.solver_dd.value = SOLVER_LABELS[s.solver]
+        self.self_sl.value = 0.0
+        self.obj_dd.value = "none"
+        self._hist.clear()
+        return s
+
+    def _solve(self, arm: Arm, s: Settings) -> tuple[IKResult, float | None]:
+        position = np.array(s.target_m[: arm.position_dim])
+        rotation = wxyz_to_matrix(s.target_wxyz) if arm.task == "pose" else None
+        solver = s.solver
+        if solver == "analytic" and (arm.name not in ANALYTIC_ARMS):
+            solver = "adaptive"
+        objective = None
+        if s.objective != "none" and arm.dof > arm.position_dim and arm.task != "pose":
+            objective = NullSpaceObjective(s.objective, gain=s.gain,
+                                           obstacle_m=s.obstacle_m[: arm.position_dim])
+        opts = SolverOptions(solver=solver if solver != "analytic" else "adaptive",
+                             lam=s.lam, lam_max=max(s.lam, 1e-6), tol_m=s.tol_m,
+                             max_iter=s.max_iter, max_step_rad=0.5, restarts=2)
+        try:
+            result = solve(arm, position, rotation, solver=solver, q0=self.q, branch=s.branch,
+                           options=opts, objective=objective, history=solver != "analytic")
+        except PlaygroundError as exc:  # e.g. a branch this arm doesn't have: say so, hold
+            result = IKResult(status=Status.NOT_CONVERGED, q=self.q.copy(), iterations=0,
+                              error_m=0.0, message=str(exc), solver=solver)
+        drift = None
+        if s.self_motion_rad and arm.dof > arm.position_dim and arm.task != "pose":
+            q = result.q
+            steps = max(1, math.ceil(abs(s.self_motion_rad) / 0.05))
+            tip0 = fk_pose(arm, q)[: arm.position_dim, 3]
+            for _ in range(steps):
+                q, _ = self_motion(arm, q, s.self_motion_rad / steps)
+            total = float(np.linalg.norm(fk_pose(arm, q)[: arm.position_dim, 3] - tip0))
+            result = replace(result, q=q)
+            drift = total * 1000
+        return result, drift
+
+    def _push(self, arm: Arm, s: Settings, result: IKResult, m, readout: Readout) -> None:
+        self.visual.update(result.q)
+        tip = fk_pose(arm, result.q)[:3, 3]
+        target = np.array(s.target_m)
+        if arm.task == "xy":
+            target[2] = 0.0
+        ok = result.converged
+        self.target_mark.position = tuple(target)
+        self.target_mark.color = sc.TARGET_OK if ok else sc.TARGET_BAD
+        miss = np.array([[tip, target]], dtype=np.float32)
+        self.miss_line.points = miss
+        self.miss_line.visible = not ok
+        self._push_ghosts(arm, s, result)
+        if s.show_ellipse:
+            seg = sc.manipulability_segments(tip[: arm.position_dim], m.ellipsoid_axes,
+                                             m.position_sigma, ELLIPSE_SCALE_M)
+            self.ellipse.points = seg
+            self.ellipse.colors = sc.colors_for(seg, sc.ELLIPSE_COLOR)
+        self.ellipse.visible = s.show_ellipse
+        show_obstacle = s.objective == "obstacle" and arm.name == "planar3"
+        self.obstacle.visible = show_obstacle
+        self.obstacle_gizmo.visible = show_obstacle
+        if show_obstacle:
+            self.obstacle.position = s.obstacle_m
+        self.readout.content = readout_html(readout)
+        self._push_plots(m, result)
+
+    def _push_ghosts(self, arm: Arm, s: Settings, result: IKResult) -> None:
+        others = []
+        if s.show_ghosts and self.ghosts:
+            sols = result.solutions
+            if not sols:
+                sols = _analytic_for_display(arm, s)
+            others = [sol.q for sol in sols
+                      if np.linalg.norm(_wrap(sol.q - result.q)) > 1e-6][: len(self.ghosts)]
+        for ghost, q in zip(self.ghosts, others):
+            ghost.update(q)
+        for i, ghost in enumerate(self.ghosts):
+            ghost.set_visible(i < len(others))
+
+    def _push_plots(self, m, result: IKResult) -> None:
+        t = time.perf_counter() - self._t0
+        self._hist.append((t, m.sigma[0], m.sigma[1] if len(m.sigma) > 1 else 0.0,
+                           m.manipulability))
+        while self._hist and self._hist[0][0] < t - PLOT_SECONDS:
+            self._hist.popleft()
+        if len(self._hist) >= 2:
+            cols = np.array(self._hist).T
+            self.sigma_plot.data = tuple(np.ascontiguousarray(c) for c in cols)
+        if result.history:
+            err = np.maximum([h.error_m * 1000 for h in result.history], 1e-9)
+            k = np.arange(len(err), dtype=float)
+            if len(err) == 1:
+                k, err = np.array([0.0, 1.0]), np.array([err[0], err[0]])
+            self.err_plot.data = (k, np.asarray(err, dtype=float))
+
+
+def _arm_change(name: str) -> dict:
+    return {"arm": name}
+
+
+def _wrap(dq: np.ndarray) -> np.ndarray:
+    return (dq + np.pi) % (2 * np.pi) - np.pi
+
+
+def _last_lambda(result: IKResult) -> float | None:
+    if result.history and len(result.history) > 1:
+        return result.history[-2].lam
+    return None
+
+
+def _analytic_for_display(arm: Arm, s: Settings) -> tuple:
+    """The closed-form solutions of the (reachable stand-in) target, for the ghosts."""
+    if arm.name not in ANALYTIC_ARMS:
+        return ()
+    position = np.array(s.target_m[: arm.position_dim])
+    rotation = wxyz_to_matrix(s.target_wxyz) if arm.task == "pose" else None
+    try:
+        return solve(arm, position, rotation, solver="analytic").solutions
+    except PlaygroundError:
+        return ()
