@@ -82,7 +82,8 @@ def readout_html(r: Readout) -> str:
         f'{"background:#fee2e2;color:#991b1b;font-weight:600;" if hi else ""}">'
         f"{html.escape(value)}</td></tr>"
         for rid, label, value, hi in rows)
-    message = (f'<div id="ro-message" style="margin-top:4px;color:{"#991b1b" if bad else "#166534"}">'
+    color = "#991b1b" if bad else "#166534"
+    message = (f'<div id="ro-message" style="margin-top:4px;color:{color}">'
                f"{html.escape(res.message)}</div>")
     return (f'<div id="readouts" style="font-size:0.85em"><table style="width:100%">{cells}'
             f"</table>{message}</div>")

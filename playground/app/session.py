@@ -32,6 +32,7 @@ from ..kinematics.numeric import (
     Status,
     self_motion,
 )
+from ..kinematics.redundancy import objective_step
 from ..kinematics.rotations import matrix_to_wxyz, wxyz_to_matrix
 from ..kinematics.solve import ANALYTIC_ARMS, solve
 from . import scene as sc
@@ -63,6 +64,8 @@ class Settings:
     show_ghosts: bool = True
     show_ellipse: bool = True
     reset: int = 0
+    rejected: str = ""          # why the last gizmo update was ignored, if it was
+    tick: int = 0               # bumped to keep a null-space objective flowing
 
 
 def home_settings(arm: Arm, **changes) -> Settings:
@@ -93,6 +96,8 @@ class Session:
         self.last_readout: Readout | None = None
         self.listeners: list[Callable[[Session, IKResult], None]] = []
         self._reset_seen = 0
+        self._base: IKResult | None = None   # the last solve, before any self-motion swing
+        self._last_key: Settings | None = None
         self._t0 = time.perf_counter()
         self._hist: deque = deque(maxlen=400)
         self._build_gui()
@@ -150,7 +155,8 @@ class Session:
                                                   "width": 1.5}),
                 scales={"x": {"time": False}, "y": {"distr": 3}},
                 title="error per iteration (last numeric solve)", aspect=1.6)
-        with gui.add_folder("Redundancy"):
+        self.redundancy_folder = gui.add_folder("Redundancy")
+        with self.redundancy_folder:
             self.obj_dd = gui.add_dropdown("null-space objective", OBJECTIVES,
                                            initial_value="none")
             self.gain_sl = gui.add_slider("gain", min=0.0, max=2.0, step=0.05,
@@ -203,6 +209,7 @@ class Session:
                 g.remove()
         self.arm = arm
         planar = arm.task == "xy"
+        self.redundancy_folder.visible = arm.dof > arm.position_dim and arm.task != "pose"
         r = arm.reach.outer_m
         nodes = []
         nodes.append(scene.add_grid("/ground", width=3 * r, height=3 * r, cell_size=r / 10,
@@ -250,12 +257,20 @@ class Session:
         @self.gizmo.on_update
         def _(event: viser.TransformControlsEvent) -> None:
             t = event.target
+            if not _finite_pose(t.position, t.wxyz):
+                self.request(rejected=_rejected_text("target", t.position, t.wxyz))
+                return
             self.request(target_m=tuple(float(v) for v in t.position),
-                         target_wxyz=tuple(float(v) for v in t.wxyz), self_motion_rad=0.0)
+                         target_wxyz=tuple(float(v) for v in t.wxyz), self_motion_rad=0.0,
+                         rejected="")
 
         @self.obstacle_gizmo.on_update
         def _(event: viser.TransformControlsEvent) -> None:
-            self.request(obstacle_m=tuple(float(v) for v in event.target.position))
+            t = event.target
+            if not _finite_pose(t.position, t.wxyz):
+                self.request(rejected=_rejected_text("obstacle", t.position, t.wxyz))
+                return
+            self.request(obstacle_m=tuple(float(v) for v in t.position), rejected="")
 
         self.client.camera.position = (0.2 * r, -1.6 * r, 1.7 * r) if planar \
             else (1.8 * r, -1.8 * r, 1.4 * r)
@@ -275,10 +290,20 @@ class Session:
             s = self._apply_reset(get_arm(s.arm), rebuild=arm_changed)
         arm = self.arm
         t0 = time.perf_counter()
-        result, drift_mm = self._solve(arm, s)
+        # What needs a new solve: everything but the view, the swing and the objective's tick.
+        key = replace(s, self_motion_rad=0.0, show_ghosts=True, show_ellipse=True, rejected="",
+                      tick=0)
+        if key == self._last_key and self._base is not None:
+            result = self._base  # only the view or the self-motion changed: no new solve
+        else:
+            result = self._solve(arm, s)
+            if key.target_m != getattr(self._last_key, "target_m", None):
+                self._zero_self_motion()
+        self._base, self._last_key = result, key
+        result, drift_mm = self._swing(arm, s, result)
         solve_ms = (time.perf_counter() - t0) * 1000
-        if not np.all(np.isfinite(result.q)):  # the core never does this; never show it
-            result = replace(result, q=self.q.copy())
+        if s.rejected:
+            result = replace(result, message=f"{s.rejected}. {result.message}")
         m = metrics(arm, result.q)
         readout = Readout(arm.name, arm.joint_names, s.target_m[: arm.position_dim], result, m,
                           solve_ms, _last_lambda(result), drift_mm)
@@ -289,6 +314,7 @@ class Session:
         self.solved_version = version
         for listener in self.listeners:
             listener(self, result)
+        self._keep_objective_flowing(arm, s, result)
 
     def _apply_reset(self, arm: Arm, rebuild: bool) -> Settings:
         """Back to the home pose (and, on an arm change, a fresh scene for the new arm)."""
@@ -311,7 +337,7 @@ class Session:
         self._hist.clear()
         return s
 
-    def _solve(self, arm: Arm, s: Settings) -> tuple[IKResult, float | None]:
+    def _solve(self, arm: Arm, s: Settings) -> IKResult:
         position = np.array(s.target_m[: arm.position_dim])
         rotation = wxyz_to_matrix(s.target_wxyz) if arm.task == "pose" else None
         solver = s.solver
@@ -330,17 +356,45 @@ class Session:
         except PlaygroundError as exc:  # e.g. a branch this arm doesn't have: say so, hold
             result = IKResult(status=Status.NOT_CONVERGED, q=self.q.copy(), iterations=0,
                               error_m=0.0, message=str(exc), solver=solver)
-        drift = None
-        if s.self_motion_rad and arm.dof > arm.position_dim and arm.task != "pose":
-            q = result.q
-            steps = max(1, math.ceil(abs(s.self_motion_rad) / 0.05))
-            tip0 = fk_pose(arm, q)[: arm.position_dim, 3]
-            for _ in range(steps):
-                q, _ = self_motion(arm, q, s.self_motion_rad / steps)
-            total = float(np.linalg.norm(fk_pose(arm, q)[: arm.position_dim, 3] - tip0))
-            result = replace(result, q=q)
-            drift = total * 1000
-        return result, drift
+        if not np.all(np.isfinite(result.q)):  # the core never does this; never show it
+            result = replace(result, q=self.q.copy())
+        return result
+
+    def _swing(self, arm: Arm, s: Settings, result: IKResult) -> tuple[IKResult, float | None]:
+        """Apply the self-motion slider: swing along the null space, tool held still."""
+        if not (s.self_motion_rad and arm.dof > arm.position_dim and arm.task != "pose"):
+            return result, None
+        q = result.q
+        tip0 = fk_pose(arm, q)[: arm.position_dim, 3]
+        steps = max(1, math.ceil(abs(s.self_motion_rad) / 0.05))
+        for _ in range(steps):
+            q, _ = self_motion(arm, q, s.self_motion_rad / steps)
+        drift_m = float(np.linalg.norm(fk_pose(arm, q)[: arm.position_dim, 3] - tip0))
+        return replace(result, q=q), drift_m * 1000
+
+    def _bump_tick(self) -> None:
+        with self._lock:
+            tick = self.settings.tick + 1
+        self.request(tick=tick)
+
+    def _zero_self_motion(self) -> None:
+        """A new target starts from the swung pose; the slider goes back to 0."""
+        if self.self_sl.value != 0.0:
+            self.self_sl.value = 0.0
+
+    def _keep_objective_flowing(self, arm: Arm, s: Settings, result: IKResult) -> None:
+        """While a null-space objective still improves, step it again in 40 ms."""
+        if s.objective == "none" or arm.dof <= arm.position_dim or not result.converged:
+            return
+        objective = NullSpaceObjective(s.objective, gain=s.gain,
+                                       obstacle_m=s.obstacle_m[: arm.position_dim])
+        q_next, moved = objective_step(arm, self._base.q, objective)
+        if moved < 1e-4:
+            return
+        self._base = replace(self._base, q=q_next)
+        timer = threading.Timer(0.04, self._bump_tick)
+        timer.daemon = True
+        timer.start()
 
     def _push(self, arm: Arm, s: Settings, result: IKResult, m, readout: Readout) -> None:
         self.visual.update(result.q)
@@ -397,6 +451,16 @@ class Session:
             if len(err) == 1:
                 k, err = np.array([0.0, 1.0]), np.array([err[0], err[0]])
             self.err_plot.data = (k, np.asarray(err, dtype=float))
+
+
+def _finite_pose(position, wxyz) -> bool:
+    return bool(np.all(np.isfinite(np.asarray(position, dtype=float)))
+                and np.all(np.isfinite(np.asarray(wxyz, dtype=float))))
+
+
+def _rejected_text(what: str, position, wxyz) -> str:
+    return (f"ignored a {what} update that was not finite (position {list(position)}, "
+            f"orientation {list(wxyz)}); holding the last good one")
 
 
 def _arm_change(name: str) -> dict:

@@ -1,0 +1,57 @@
+"""Solver benchmark: success rate, median and p99 time per single solve, batched rate.
+
+Runs the same measurement as ``ik-playground bench`` and prints the table plus each figure
+against the project's target for it. Usage:
+
+    python benchmarks/bench_kinematics.py [--n 10000] [--seed 1] [--arm all] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+
+from playground import bench
+
+TARGETS = [
+    # (description, predicate over rows)
+    ("every solver's single-solve p99 ≤ 1000 µs",
+     lambda rows: [(f"{r.arm}/{r.solver}/{r.start}", r.p99_us, r.p99_us <= 1000) for r in rows]),
+    ("default solver (adaptive) cold success ≥ 99.5 % (planar2, planar3, desk3), ≥ 99 % (arm6)",
+     lambda rows: [(f"{r.arm}", r.success, r.success >= (0.99 if r.arm == "arm6" else 0.995))
+                   for r in rows if r.solver == "adaptive" and r.start == "cold"]),
+    ("batched: planar2 analytic ≥ 5e6/s, arm6 analytic ≥ 1e5/s, planar3 adaptive ≥ 5e4/s",
+     lambda rows: [(f"{r.arm}/{r.solver}", r.batched_per_s, r.batched_per_s >= need)
+                   for r in rows for (a, s, need) in (("planar2", "analytic", 5e6),
+                                                      ("arm6", "analytic", 1e5),
+                                                      ("planar3", "adaptive", 5e4))
+                   if r.arm == a and r.solver == s and r.start == "cold"]),
+]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=10_000)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--arm", default="all")
+    ap.add_argument("--json", help="also write the rows to this file")
+    args = ap.parse_args()
+    arms = list(bench.ALL_ARMS) if args.arm == "all" else [args.arm]
+    print(f"# {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+          f"python {platform.python_version()}, n = {args.n}, seed = {args.seed}")
+    rows = bench.run(arms, args.n, args.seed)
+    print(bench.format_rows(rows))
+    print()
+    for title, check in TARGETS:
+        print(f"target: {title}")
+        for name, value, ok in check(rows):
+            print(f"  {'ok  ' if ok else 'MISS'} {name}: {value:,.4g}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(bench.rows_as_dicts(rows), fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,54 @@
+"""Using a redundant arm's spare freedom while its tool stays put.
+
+A null-space objective ``h(q)`` (see :class:`~playground.kinematics.numeric.NullSpaceObjective`)
+is climbed by ``Δq = (I − J⁺J) · gain · ∇h``: to first order the tool does not move. Each
+step here is followed by pseudoinverse corrections that pull the tool back onto the point it
+started from, so repeated steps don't accumulate the second-order drift.
+
+>>> import numpy as np
+>>> from playground.kinematics.arm import get_arm
+>>> from playground.kinematics.numeric import NullSpaceObjective
+>>> arm = get_arm("planar3")
+>>> obj = NullSpaceObjective("limits", gain=1.0)
+>>> q, moved = objective_step(arm, np.radians([100.0, 150.0, 160.0]), obj)
+>>> bool(obj.value(arm, q) > obj.value(arm, np.radians([100.0, 150.0, 160.0])))
+True
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .arm import Arm
+from .fk import check_q, fk_position
+from .jacobian import position_jacobian
+from .numeric import NullSpaceObjective, _keep_in_limits, damped_step, null_space_projector
+
+
+def hold_tip(arm: Arm, q: np.ndarray, tip_m: np.ndarray, iterations: int = 5,
+             tol_m: float = 1e-12) -> np.ndarray:
+    """Pseudoinverse corrections that bring the tool of ``q`` back to ``tip_m``."""
+    for _ in range(iterations):
+        e = tip_m - fk_position(arm, q)
+        if np.linalg.norm(e) < tol_m:
+            break
+        q = _keep_in_limits(arm, q + damped_step(position_jacobian(arm, q), e))
+    return q
+
+
+def objective_step(arm: Arm, q, objective: NullSpaceObjective,
+                   max_step_rad: float = 0.02) -> tuple[np.ndarray, float]:
+    """One null-space step up ``objective`` with the tool held in place.
+
+    Returns ``(q_new, |Δq|)``; ``|Δq|`` near zero means the objective is at a (constrained)
+    optimum. The step is ``N · gain · ∇h`` clipped to ``max_step_rad`` [rad].
+    """
+    q = check_q(arm, q)
+    tip = fk_position(arm, q)
+    N = null_space_projector(position_jacobian(arm, q))
+    dq = N @ (objective.gain * objective.gradient(arm, q))
+    norm = float(np.linalg.norm(dq))
+    if norm > max_step_rad:
+        dq *= max_step_rad / norm
+    q_new = hold_tip(arm, _keep_in_limits(arm, q + dq), tip)
+    return q_new, min(norm, max_step_rad)
