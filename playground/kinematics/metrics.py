@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .arm import Arm
+from .arm import TASKS, Arm
 from .errors import InvalidInput
-from .fk import check_q
+from .fk import check_finite, check_q
 from .jacobian import full_jacobian, position_jacobian
 
 SERVO_LIMIT_DEG_S = 400.0
@@ -112,7 +112,12 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
         task: ``"xy"``, ``"xyz"`` or ``"pose"``; the arm's own task by default.
     """
     q = check_q(arm, q)
+    if q.ndim != 1:
+        raise InvalidInput(f"metrics() takes one configuration of {arm.dof} angles, got shape "
+                           f"{q.shape} (use metric_map for many)")
     task = task or arm.task
+    if task not in TASKS:
+        raise InvalidInput(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
     full = full_jacobian(arm, q)
     jp = full[: arm.position_dim]
     J = full if task == "pose" else jp
@@ -146,6 +151,9 @@ def metric_map(arm: Arm, q: np.ndarray, which: str = "manipulability") -> np.nda
     ``which``: ``"manipulability"`` (w), ``"condition"`` (κ, inf at singularities) or
     ``"sigma_min"``. Uses the position Jacobian.
     """
+    if which not in METRIC_NAMES:
+        raise InvalidInput(f"unknown metric {which!r}; expected one of {', '.join(METRIC_NAMES)}")
+    q = _check_q_grid(arm, q)
     J = position_jacobian(arm, q)
     sigma = singular_values(J)
     shape = J.shape[-2:]
@@ -153,7 +161,16 @@ def metric_map(arm: Arm, q: np.ndarray, which: str = "manipulability") -> np.nda
         return manipulability(sigma, shape)
     if which == "condition":
         return condition_number(sigma, shape)
-    if which == "sigma_min":
-        return sigma[..., -1]
-    raise InvalidInput(f"unknown metric {which!r}; expected manipulability, condition or "
-                       f"sigma_min")
+    return sigma[..., -1]
+
+
+METRIC_NAMES = ("manipulability", "condition", "sigma_min")
+
+
+def _check_q_grid(arm: Arm, q) -> np.ndarray:
+    """:func:`check_q` for configurations of shape ``(..., n)`` with any leading axes."""
+    arr = check_finite("joint angles", q, f"shape (..., {arm.dof}) in rad for {arm.name}")
+    if arr.ndim == 0 or arr.shape[-1] != arm.dof:
+        raise InvalidInput(f"{arm.name} has {arm.dof} joints; got joint angles of shape "
+                           f"{arr.shape}, expected (..., {arm.dof})")
+    return arr

@@ -10,11 +10,12 @@ which is ``J⁺e`` for λ = 0 and ``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0. Solv
 * ``pinv`` — λ = 0 (singular values at round-off level are dropped, as ``numpy.linalg.pinv``);
 * ``dls`` — a fixed λ [m];
 * ``adaptive`` — variable damping: λ = 0 while ``σ_min ≥ σ0``; below it
-  ``λ² = λ_max² · (1 − (σ_min/σ0)²) · min(1, |u_minᵀe| / (σ_min · Δq_ref))``. The first factor
-  rises smoothly from 0 at the threshold to λ_max² at the singularity (Nakamura–Hanafusa,
+  ``λ² = λ_max² · (1 − (σ_min/σ0)²) · clip(|u_minᵀe| / (σ_min · Δq_ref) − 1, 0, 1)``. The first
+  factor rises smoothly from 0 at the threshold to λ_max² at the singularity (Nakamura–Hanafusa,
   Chiaverini). The second compares the undamped step along the weakest direction,
-  ``|u_minᵀe| / σ_min``, with ``Δq_ref``: damping is only needed when that step would be large,
-  so on the final approach it fades out and convergence stays quadratic instead of crawling
+  ``|u_minᵀe| / σ_min``, with ``Δq_ref``: damping is only needed when that step would be large
+  (none below Δq_ref, full from 2·Δq_ref), so on the final approach it is off and convergence
+  stays quadratic instead of crawling
   near a singular target. Defaults: σ0 = 0.04, λ_max = 0.04, Δq_ref = 0.5 rad.
 
 After each step the joints are kept inside their limits (clamped, or wrapped for joints that
@@ -89,8 +90,14 @@ class SolverOptions:
 
 
 def _is_real(v) -> bool:
-    """A real number (not a bool, string or array) that the checks above can compare."""
-    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+    """A real scalar (not a bool, string or array) that the checks above can compare."""
+    if isinstance(v, (bool, np.bool_)):
+        return False
+    try:
+        a = np.asarray(v)
+    except Exception:
+        return False
+    return a.ndim == 0 and np.issubdtype(a.dtype, np.number) and not np.iscomplexobj(a)
 
 
 @dataclass(frozen=True)
@@ -521,6 +528,16 @@ def closest_target(arm: Arm, p: np.ndarray, R: np.ndarray | None):
     return check.closest_m + R @ d6, msg
 
 
+def tool_error(arm: Arm, q: np.ndarray, p: np.ndarray, R: np.ndarray | None) -> tuple:
+    """(‖p − p(q)‖ [m], rotation error [rad] or 0) of one configuration, on the scalar kernel."""
+    _, _, tip, cols = _kernel(arm)(np.asarray(q, dtype=float).tolist())
+    err_p = safe_norm(np.asarray(p, dtype=float) - np.array(tip[: arm.position_dim]))
+    if R is None:
+        return err_p, 0.0
+    t_cols = tuple(tuple(float(v) for v in R[:, k]) for k in range(3))
+    return err_p, math.sqrt(sum(v * v for v in rotation_vector_cols(*t_cols, *cols)))
+
+
 def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg,
             hit_cap: bool | None = None) -> tuple:
     """(status, message). ``iters`` is the total over every start; ``hit_cap`` says whether
@@ -585,9 +602,7 @@ def solve_numeric(arm: Arm, position, rotation=None, q0=None,
             break
     q, converged, iters, _, _, hist = best
     # Report the error to the target the user asked for, not the stand-in.
-    T = fk_pose(arm, q)
-    err_p = safe_norm(p - T[: arm.position_dim, 3])
-    err_o = float(np.linalg.norm(rotation_error(R, T[:3, :3]))) if R is not None else 0.0
+    err_p, err_o = tool_error(arm, q, p, R)
     status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in,
                           hit_cap=iters >= opts.max_iter)
     return IKResult(status=status, q=q, iterations=total, error_m=err_p, error_rad=err_o,
@@ -625,7 +640,15 @@ def solve_numeric_batch(arm: Arm, positions, rotations=None, q0=None,
     p, R, task = check_target(arm, positions, rotations)
     p = np.atleast_2d(p)
     B = p.shape[0]
+    if R is not None:
+        R = R[None] if R.ndim == 2 else R           # one rotation for one target
+        if R.shape != (B, 3, 3):
+            raise InvalidInput(f"{B} target(s) need {B} rotation(s) of shape (3, 3); got "
+                               f"rotations of shape {R.shape}")
     q_start = arm.home if q0 is None else check_q(arm, q0)
+    if q_start.ndim == 2 and q_start.shape[0] != B:
+        raise InvalidInput(f"{B} target(s) need q0 of shape ({arm.dof},) or ({B}, {arm.dof}); "
+                           f"got {q_start.shape}")
     q_start = np.broadcast_to(q_start, (B, arm.dof))
     b = _new_batch(arm, _keep_in_limits(arm, q_start), p, R, task)
     _run(arm, b, opts, task)

@@ -14,6 +14,7 @@ one closest to the current pose (so a dragged arm stays on its branch instead of
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -42,17 +43,16 @@ def nearest_representative(arm: Arm, q: np.ndarray, near: np.ndarray) -> np.ndar
     Where no copy is within the joint's limits, the angle closest to ``near`` is kept (and the
     caller's limit check will reject the solution).
     """
-    q = np.asarray(q, dtype=float)
-    near = np.asarray(near, dtype=float)
-    two_pi = 2 * np.pi
-    out = q.copy()
-    for i, (lo, hi) in enumerate(zip(arm.lower_rad, arm.upper_rad)):
-        base = q[i] + two_pi * np.round((near[i] - q[i]) / two_pi)
-        options = base + two_pi * np.arange(-2, 3)
-        inside = options[(options >= lo - 1e-9) & (options <= hi + 1e-9)]
-        pool = inside if inside.size else options
-        out[i] = pool[np.argmin(np.abs(pool - near[i]))]
-    return out
+    two_pi = 2 * math.pi
+    out = []
+    for qi, ni, lo, hi in zip(np.asarray(q, dtype=float).tolist(),
+                              np.asarray(near, dtype=float).tolist(),
+                              arm.lower_rad.tolist(), arm.upper_rad.tolist()):
+        base = qi + two_pi * round((ni - qi) / two_pi)
+        options = [base + two_pi * k for k in (-2, -1, 0, 1, 2)]
+        inside = [v for v in options if lo - 1e-9 <= v <= hi + 1e-9]
+        out.append(min(inside or options, key=lambda v: abs(v - ni)))
+    return np.array(out)
 
 
 def joint_distance(a: np.ndarray, b: np.ndarray) -> float:

@@ -1,10 +1,6 @@
 """One entry point for every solver: analytic closed forms or numeric iteration.
 
->>> from dataclasses import replace
-
-from dataclasses import replace
-
-import numpy as np
+>>> import numpy as np
 >>> from playground.kinematics.arm import get_arm
 >>> r = solve(get_arm("planar2"), [0.212028, 0.244889], solver="analytic", branch="down")
 >>> r.status.value, np.round(np.degrees(r.q), 3).tolist()
@@ -19,7 +15,7 @@ import numpy as np
 
 from .arm import Arm
 from .errors import InvalidInput
-from .fk import check_q, fk_pose
+from .fk import check_q
 from .numeric import (
     IKResult,
     NullSpaceObjective,
@@ -28,11 +24,10 @@ from .numeric import (
     check_target,
     closest_target,
     solve_numeric,
+    tool_error,
     with_options,
 )
-from .rotations import rotation_error
 from .select import choose
-from .workspace import safe_norm
 
 ALL_SOLVERS = ("analytic", "pinv", "dls", "adaptive")
 ANALYTIC_ARMS = ("planar2", "desk3", "arm6")
@@ -78,6 +73,8 @@ def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
         raise InvalidInput("arm6's closed form needs a full pose: give an orientation "
                            "(--rpy R P Y), or use a numeric solver for a position target")
     current = arm.home if q0 is None else check_q(arm, q0)
+    if current.ndim != 1:
+        raise InvalidInput(f"q0 must be one pose of {arm.dof} angles, got shape {current.shape}")
     stand_in, miss_msg = closest_target(arm, p, R)
     # The stand-in lies on the reach shell (within REACH_TOL_M), so it always has solutions.
     solutions = analytic_solutions(arm, stand_in, R)
@@ -97,9 +94,7 @@ def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
 
 
 def _result(arm, q, p, R, status, msg, solutions, branch) -> IKResult:
-    T = fk_pose(arm, q)
-    err_p = safe_norm(p - T[: arm.position_dim, 3])
-    err_o = float(np.linalg.norm(rotation_error(R, T[:3, :3]))) if R is not None else 0.0
+    err_p, err_o = tool_error(arm, q, p, R)
     return IKResult(status=status, q=np.asarray(q, dtype=float), iterations=0, error_m=err_p,
                     error_rad=err_o, message=msg, solver="analytic",
                     solutions=tuple(solutions), branch=branch, target_m=p)

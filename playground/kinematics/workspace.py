@@ -12,6 +12,7 @@ arm's :class:`~playground.kinematics.arm.Reach` shell about ``c``. Outside, the 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,12 +34,8 @@ def safe_norm(v) -> float:
     A norm beyond the largest float (finite coordinates near 1.8e308) saturates there rather
     than becoming inf: nothing non-finite leaves the core for finite input.
     """
-    v = np.asarray(v, dtype=float)
-    big = float(np.max(np.abs(v))) if v.size else 0.0
-    if not big > 0:
-        return 0.0
-    with np.errstate(over="ignore"):
-        return min(big * float(np.linalg.norm(v / big)), _FLOAT_MAX)
+    # math.hypot scales internally, so it neither overflows nor pays numpy's call overhead.
+    return min(math.hypot(*np.ravel(v).tolist()), _FLOAT_MAX)
 
 
 def _num(v: float) -> str:
