@@ -43,6 +43,8 @@ SOLVER_LABELS = {"adaptive": "adaptive DLS", "dls": "DLS (fixed λ)", "pinv": "p
 OBJECTIVES = ("none", "limits", "manipulability", "obstacle")
 PLOT_SECONDS = 10.0
 ELLIPSE_SCALE_M = 0.25      # a 1 m/rad semi-axis of the velocity ellipse is drawn 0.25 m long
+SELF_MOTION_MAX_RAD = 1.5   # the self-motion slider's range
+DISPLAY_LIMIT_M = 100.0     # targets farther than this are drawn at this distance (same ray)
 
 
 @dataclass(frozen=True)
@@ -173,28 +175,40 @@ class Session:
     def _wire_gui(self) -> None:
         labels_to_solver = {v: k for k, v in SOLVER_LABELS.items()}
 
-        def on(handle, fn):
+        def on(handle, label: str, check, apply):
+            """Validate what the browser sent (a websocket peer can send anything), then record."""
             @handle.on_update
             def _(event: viser.GuiEvent) -> None:
                 if event.client_id is None:  # written by the worker, not the user
                     return
-                fn(event.target.value)
+                value = event.target.value
+                try:
+                    clean = check(value)
+                except (TypeError, ValueError, KeyError):
+                    self.request(rejected=f"ignored {label} = {value!r}: expected {check.__doc__}")
+                    return
+                self.request(rejected="", **apply(clean))
 
-        on(self.arm_dd, lambda v: self.request(**_arm_change(v)))
-        on(self.solver_dd, lambda v: self.request(solver=labels_to_solver[v]))
-        on(self.lam_sl, lambda v: self.request(lam=float(v)))
-        on(self.iter_sl, lambda v: self.request(max_iter=int(v)))
-        on(self.tol_dd, lambda v: self.request(tol_m=float(v.split()[0])))
-        on(self.branch_dd, lambda v: self.request(branch=v))
-        on(self.obj_dd, lambda v: self.request(objective=v))
-        on(self.gain_sl, lambda v: self.request(gain=float(v)))
-        on(self.self_sl, lambda v: self.request(self_motion_rad=float(v)))
-        on(self.ghost_cb, lambda v: self.request(show_ghosts=bool(v)))
-        on(self.ellipse_cb, lambda v: self.request(show_ellipse=bool(v)))
+        on(self.arm_dd, "arm", _one_of(tuple(PRESETS)), lambda v: {"arm": v})
+        on(self.solver_dd, "solver", _one_of(tuple(labels_to_solver)),
+           lambda v: {"solver": labels_to_solver[v]})
+        on(self.lam_sl, "λ", _number(0.0, 1.0), lambda v: {"lam": v})
+        on(self.iter_sl, "max iterations", _whole(1, 1000), lambda v: {"max_iter": v})
+        on(self.tol_dd, "tolerance", _tolerance, lambda v: {"tol_m": v})
+        on(self.branch_dd, "branch", _one_of(("nearest", "up", "down")),
+           lambda v: {"branch": v})
+        on(self.obj_dd, "null-space objective", _one_of(OBJECTIVES), lambda v: {"objective": v})
+        on(self.gain_sl, "gain", _number(0.0, 10.0), lambda v: {"gain": v})
+        on(self.self_sl, "self-motion", _number(-SELF_MOTION_MAX_RAD, SELF_MOTION_MAX_RAD),
+           lambda v: {"self_motion_rad": v})
+        on(self.ghost_cb, "ghosts", _boolean, lambda v: {"show_ghosts": v})
+        on(self.ellipse_cb, "ellipse", _boolean, lambda v: {"show_ellipse": v})
 
         @self.reset_btn.on_click
         def _(event: viser.GuiEvent) -> None:
-            self.request(reset=self.settings.reset + 1)
+            with self._lock:
+                count = self.settings.reset + 1
+            self.request(reset=count, rejected="")
 
     # --- scene -----------------------------------------------------------------------------
 
@@ -293,17 +307,22 @@ class Session:
         # What needs a new solve: everything but the view, the swing and the objective's tick.
         key = replace(s, self_motion_rad=0.0, show_ghosts=True, show_ellipse=True, rejected="",
                       tick=0)
+        target_moved = key.target_m != getattr(self._last_key, "target_m", None)
         if key == self._last_key and self._base is not None:
             result = self._base  # only the view or the self-motion changed: no new solve
         else:
-            result = self._solve(arm, s)
-            if key.target_m != getattr(self._last_key, "target_m", None):
+            # A new target starts from the pose on screen (swing included) and zeroes the
+            # swing; any other change re-solves from the unswung pose, so swings don't add up.
+            start = self.q if target_moved or self._base is None else self._base.q
+            result = self._solve(arm, s, start)
+            if target_moved:
                 self._zero_self_motion()
         self._base, self._last_key = result, key
         result, drift_mm = self._swing(arm, s, result)
         solve_ms = (time.perf_counter() - t0) * 1000
         if s.rejected:
             result = replace(result, message=f"{s.rejected}. {result.message}")
+            self._restore_gizmos(s)
         m = metrics(arm, result.q)
         readout = Readout(arm.name, arm.joint_names, s.target_m[: arm.position_dim], result, m,
                           solve_ms, _last_lambda(result), drift_mm)
@@ -321,6 +340,7 @@ class Session:
         if rebuild:
             self._build_scene(arm)
         self.q = arm.home.copy()
+        self._base, self._last_key = None, None
         with self._lock:
             keep = {k: getattr(self.settings, k) for k in ("show_ghosts", "show_ellipse",
                                                            "reset", "lam", "max_iter", "tol_m")}
@@ -337,7 +357,7 @@ class Session:
         self._hist.clear()
         return s
 
-    def _solve(self, arm: Arm, s: Settings) -> IKResult:
+    def _solve(self, arm: Arm, s: Settings, start: np.ndarray) -> IKResult:
         position = np.array(s.target_m[: arm.position_dim])
         rotation = wxyz_to_matrix(s.target_wxyz) if arm.task == "pose" else None
         solver = s.solver
@@ -351,13 +371,13 @@ class Session:
                              lam=s.lam, lam_max=max(s.lam, 1e-6), tol_m=s.tol_m,
                              max_iter=s.max_iter, max_step_rad=0.5, restarts=2)
         try:
-            result = solve(arm, position, rotation, solver=solver, q0=self.q, branch=s.branch,
+            result = solve(arm, position, rotation, solver=solver, q0=start, branch=s.branch,
                            options=opts, objective=objective, history=solver != "analytic")
         except PlaygroundError as exc:  # e.g. a branch this arm doesn't have: say so, hold
-            result = IKResult(status=Status.NOT_CONVERGED, q=self.q.copy(), iterations=0,
+            result = IKResult(status=Status.NOT_CONVERGED, q=start.copy(), iterations=0,
                               error_m=0.0, message=str(exc), solver=solver)
         if not np.all(np.isfinite(result.q)):  # the core never does this; never show it
-            result = replace(result, q=self.q.copy())
+            result = replace(result, q=start.copy())
         return result
 
     def _swing(self, arm: Arm, s: Settings, result: IKResult) -> tuple[IKResult, float | None]:
@@ -371,6 +391,18 @@ class Session:
             q, _ = self_motion(arm, q, s.self_motion_rad / steps)
         drift_m = float(np.linalg.norm(fk_pose(arm, q)[: arm.position_dim, 3] - tip0))
         return replace(result, q=q), drift_m * 1000
+
+    def _restore_gizmos(self, s: Settings) -> None:
+        """Put a gizmo that was sent a rejected pose back on the last good one."""
+        for handle, position, wxyz in ((self.gizmo, s.target_m, s.target_wxyz),
+                                       (self.obstacle_gizmo, s.obstacle_m, None)):
+            if not _finite_pose(handle.position, handle.wxyz):
+                # viser stores whatever arrays the browser sent; a pose of the wrong length
+                # cannot be assigned into, so give the handle fresh ones first (viser 1.1).
+                handle._impl.position = np.zeros(3)
+                handle._impl.wxyz = np.array([1.0, 0.0, 0.0, 0.0])
+                handle.position = position
+                handle.wxyz = wxyz or (1.0, 0.0, 0.0, 0.0)
 
     def _bump_tick(self) -> None:
         with self._lock:
@@ -389,7 +421,11 @@ class Session:
         objective = NullSpaceObjective(s.objective, gain=s.gain,
                                        obstacle_m=s.obstacle_m[: arm.position_dim])
         q_next, moved = objective_step(arm, self._base.q, objective)
-        if moved < 1e-4:
+        h_old = float(objective.value(arm, self._base.q))
+        gain = float(objective.value(arm, q_next)) - h_old
+        # Stop at the optimum: no real motion, or no real gain (a min-distance objective is
+        # not smooth where the nearest link changes, and would dither there forever).
+        if moved < 1e-4 or gain <= 1e-6 * max(abs(h_old), 1e-3):
             return
         self._base = replace(self._base, q=q_next)
         timer = threading.Timer(0.04, self._bump_tick)
@@ -402,6 +438,9 @@ class Session:
         target = np.array(s.target_m)
         if arm.task == "xy":
             target[2] = 0.0
+        far = float(np.max(np.abs(target)))
+        if far > DISPLAY_LIMIT_M:  # float32 on the wire: keep absurd targets drawable
+            target = target / far * DISPLAY_LIMIT_M
         ok = result.converged
         self.target_mark.position = tuple(target)
         self.target_mark.color = sc.TARGET_OK if ok else sc.TARGET_BAD
@@ -454,13 +493,73 @@ class Session:
 
 
 def _finite_pose(position, wxyz) -> bool:
-    return bool(np.all(np.isfinite(np.asarray(position, dtype=float)))
-                and np.all(np.isfinite(np.asarray(wxyz, dtype=float))))
+    """A gizmo pose is usable: 3 finite coordinates and a finite, nonzero quaternion."""
+    try:
+        p = np.asarray(position, dtype=float)
+        w = np.asarray(wxyz, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return (p.shape == (3,) and w.shape == (4,) and bool(np.all(np.isfinite(p)))
+            and bool(np.all(np.isfinite(w))) and float(np.linalg.norm(w)) > 1e-9)
+
+
+def _numbers_text(values) -> str:
+    try:
+        return "(" + ", ".join(f"{float(v):.4g}" for v in np.ravel(values)) + ")"
+    except (TypeError, ValueError):
+        return repr(values)
 
 
 def _rejected_text(what: str, position, wxyz) -> str:
-    return (f"ignored a {what} update that was not finite (position {list(position)}, "
-            f"orientation {list(wxyz)}); holding the last good one")
+    return (f"ignored a {what} pose that is not 3 finite coordinates and a finite quaternion "
+            f"(got position {_numbers_text(position)}, orientation {_numbers_text(wxyz)}); "
+            f"holding the last good one")
+
+
+def _one_of(options: tuple[str, ...]):
+    def check(v):
+        if v not in options:
+            raise ValueError(v)
+        return v
+    check.__doc__ = "one of " + ", ".join(options)
+    return check
+
+
+def _number(lo: float, hi: float):
+    def check(v):
+        if isinstance(v, bool):
+            raise TypeError(v)
+        x = float(v)
+        if not (lo <= x <= hi):  # also False for NaN
+            raise ValueError(v)
+        return x
+    check.__doc__ = f"a number from {lo:g} to {hi:g}"
+    return check
+
+
+def _whole(lo: int, hi: int):
+    def check(v):
+        x = float(v)
+        if not (lo <= x <= hi) or x != int(x):
+            raise ValueError(v)
+        return int(x)
+    check.__doc__ = f"a whole number from {lo} to {hi}"
+    return check
+
+
+def _tolerance(v):
+    """a tolerance like '1e-6 m' between 1e-12 m and 0.1 m"""
+    x = float(str(v).split()[0])
+    if not (1e-12 <= x <= 0.1):
+        raise ValueError(v)
+    return x
+
+
+def _boolean(v):
+    """true or false"""
+    if not isinstance(v, bool):
+        raise TypeError(v)
+    return v
 
 
 def _arm_change(name: str) -> dict:
