@@ -36,6 +36,7 @@ from ..kinematics.redundancy import objective_step
 from ..kinematics.rotations import matrix_to_wxyz, wxyz_to_matrix
 from ..kinematics.solve import ANALYTIC_ARMS, solve
 from . import scene as sc
+from .extras import Extras
 from .readouts import Readout, readout_html
 
 SOLVER_LABELS = {"adaptive": "adaptive DLS", "dls": "DLS (fixed λ)", "pinv": "pseudoinverse",
@@ -68,6 +69,18 @@ class Settings:
     reset: int = 0
     rejected: str = ""          # why the last gizmo update was ignored, if it was
     tick: int = 0               # bumped to keep a null-space objective flowing
+    lesson: str = ""            # "lang/slug" of the lesson to open
+    lesson_seq: int = 0         # bumped by "open lesson"
+    replay: bool = False        # show the replay ghost of the last numeric solve
+    replay_k: int = 0           # which iterate it shows
+    compare: bool = False       # pinv vs DLS ghosts
+    map_metric: str = "off"     # workspace heat map
+    recording: bool = False
+
+# Settings that only change what is drawn: changing them never re-solves.
+VIEW_ONLY = dict(self_motion_rad=0.0, show_ghosts=True, show_ellipse=True, rejected="", tick=0,
+                 lesson="", lesson_seq=0, replay=False, replay_k=0, compare=False,
+                 map_metric="off", recording=False)
 
 
 def home_settings(arm: Arm, **changes) -> Settings:
@@ -98,11 +111,13 @@ class Session:
         self.last_readout: Readout | None = None
         self.listeners: list[Callable[[Session, IKResult], None]] = []
         self._reset_seen = 0
+        self._lesson_seen = 0
         self._base: IKResult | None = None   # the last solve, before any self-motion swing
         self._last_key: Settings | None = None
         self._t0 = time.perf_counter()
         self._hist: deque = deque(maxlen=400)
         self._build_gui()
+        self.extras = Extras(self, self.tabs)
         self._build_scene(arm)
 
     # --- requests (called from viser's callback threads) ----------------------------------
@@ -126,25 +141,40 @@ class Session:
         with gui.add_folder("Arm"):
             self.arm_dd = gui.add_dropdown("arm", tuple(PRESETS), initial_value=s.arm)
             self.reset_btn = gui.add_button("reset")
-        with gui.add_folder("Solver"):
-            self.solver_dd = gui.add_dropdown("solver", tuple(SOLVER_LABELS.values()),
-                                              initial_value=SOLVER_LABELS[s.solver])
-            self.lam_sl = gui.add_slider("λ", min=0.0, max=0.1, step=0.001,
-                                         initial_value=s.lam,
-                                         hint="damping: DLS uses it as λ, adaptive as λ_max; "
-                                              "0 makes DLS the pseudoinverse")
-            self.iter_sl = gui.add_slider("max iterations", min=1, max=200, step=1,
-                                          initial_value=s.max_iter,
-                                          hint="1 = one Newton step per frame: watch it fight")
-            self.tol_dd = gui.add_dropdown("tolerance", ("1e-3 m", "1e-4 m", "1e-5 m", "1e-6 m",
-                                                         "1e-8 m"), initial_value="1e-6 m")
-            self.branch_dd = gui.add_dropdown("branch", ("nearest", "up", "down"),
-                                              initial_value=s.branch,
-                                              hint="analytic solves: which elbow; nearest "
-                                                   "keeps the current one")
         with gui.add_folder("Readouts"):
             self.readout = gui.add_html("<div id='readouts'>solving…</div>")
-        with gui.add_folder("Plots", expand_by_default=False):
+        self.tabs = gui.add_tab_group()
+        with self.tabs.add_tab("Solve"):
+            with gui.add_folder("Solver"):
+                self.solver_dd = gui.add_dropdown("solver", tuple(SOLVER_LABELS.values()),
+                                                  initial_value=SOLVER_LABELS[s.solver])
+                self.lam_sl = gui.add_slider("λ", min=0.0, max=0.1, step=0.001,
+                                             initial_value=s.lam,
+                                             hint="damping: DLS uses it as λ, adaptive as λ_max; "
+                                                  "0 makes DLS the pseudoinverse")
+                self.iter_sl = gui.add_slider("max iterations", min=1, max=200, step=1,
+                                              initial_value=s.max_iter,
+                                              hint="1 = one Newton step per frame: watch it fight")
+                self.tol_dd = gui.add_dropdown("tolerance", ("1e-3 m", "1e-4 m", "1e-5 m", "1e-6 m",
+                                                             "1e-8 m"), initial_value="1e-6 m")
+                self.branch_dd = gui.add_dropdown("branch", ("nearest", "up", "down"),
+                                                  initial_value=s.branch,
+                                                  hint="analytic solves: which elbow; nearest "
+                                                       "keeps the current one")
+            self.redundancy_folder = gui.add_folder("Redundancy")
+            with self.redundancy_folder:
+                self.obj_dd = gui.add_dropdown("null-space objective", OBJECTIVES,
+                                               initial_value="none")
+                self.gain_sl = gui.add_slider("gain", min=0.0, max=2.0, step=0.05,
+                                              initial_value=self.settings.gain)
+                self.self_sl = gui.add_slider("self-motion [rad]", min=-1.5, max=1.5, step=0.01,
+                                              initial_value=0.0,
+                                              hint="swing the joints along the null space; the "
+                                                   "tip stays put")
+            with gui.add_folder("View"):
+                self.ghost_cb = gui.add_checkbox("other solutions (ghosts)", True)
+                self.ellipse_cb = gui.add_checkbox("manipulability ellipse", True)
+        with self.tabs.add_tab("Plots"):
             self.sigma_plot = gui.add_uplot(
                 data=(np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2)),
                 series=({"label": "t [s]"}, {"label": "σ1", "stroke": "#2563eb", "width": 1.5},
@@ -157,19 +187,6 @@ class Session:
                                                   "width": 1.5}),
                 scales={"x": {"time": False}, "y": {"distr": 3}},
                 title="error per iteration (last numeric solve)", aspect=1.6)
-        self.redundancy_folder = gui.add_folder("Redundancy")
-        with self.redundancy_folder:
-            self.obj_dd = gui.add_dropdown("null-space objective", OBJECTIVES,
-                                           initial_value="none")
-            self.gain_sl = gui.add_slider("gain", min=0.0, max=2.0, step=0.05,
-                                          initial_value=self.settings.gain)
-            self.self_sl = gui.add_slider("self-motion [rad]", min=-1.5, max=1.5, step=0.01,
-                                          initial_value=0.0,
-                                          hint="swing the joints along the null space; the "
-                                               "tip stays put")
-        with gui.add_folder("View"):
-            self.ghost_cb = gui.add_checkbox("other solutions (ghosts)", True)
-            self.ellipse_cb = gui.add_checkbox("manipulability ellipse", True)
         self._wire_gui()
 
     def _wire_gui(self) -> None:
@@ -221,6 +238,7 @@ class Session:
             self.visual.remove()
             for g in self.ghosts:
                 g.remove()
+            self.extras.remove_nodes()
         self.arm = arm
         planar = arm.task == "xy"
         self.redundancy_folder.visible = arm.dof > arm.position_dim and arm.task != "pose"
@@ -286,7 +304,8 @@ class Session:
                 return
             self.request(obstacle_m=tuple(float(v) for v in t.position), rejected="")
 
-        self.client.camera.position = (0.2 * r, -1.6 * r, 1.7 * r) if planar \
+        self.extras.on_arm(arm)
+        self.client.camera.position = (0.15 * r, -1.15 * r, 1.25 * r) if planar \
             else (1.8 * r, -1.8 * r, 1.4 * r)
         self.client.camera.look_at = (0.0, 0.0, 0.0) if planar else (0.0, 0.0, 0.3 * r)
         self.client.camera.up_direction = (0.0, 0.0, 1.0)
@@ -299,14 +318,16 @@ class Session:
         if version == self.solved_version:
             return
         arm_changed = self.arm is None or s.arm != self.arm.name
-        if arm_changed or s.reset != self._reset_seen:
+        if s.lesson_seq != self._lesson_seen:
+            self._lesson_seen = s.lesson_seq
+            s = self._open_lesson(s)
+        elif arm_changed or s.reset != self._reset_seen:
             self._reset_seen = s.reset
             s = self._apply_reset(get_arm(s.arm), rebuild=arm_changed)
         arm = self.arm
+        q_prev = self.q.copy()
         t0 = time.perf_counter()
-        # What needs a new solve: everything but the view, the swing and the objective's tick.
-        key = replace(s, self_motion_rad=0.0, show_ghosts=True, show_ellipse=True, rejected="",
-                      tick=0)
+        key = replace(s, **VIEW_ONLY)  # what needs a new solve
         target_moved = key.target_m != getattr(self._last_key, "target_m", None)
         if key == self._last_key and self._base is not None:
             result = self._base  # only the view or the self-motion changed: no new solve
@@ -317,6 +338,7 @@ class Session:
             result = self._solve(arm, s, start)
             if target_moved:
                 self._zero_self_motion()
+        new_solve = result is not self._base
         self._base, self._last_key = result, key
         result, drift_mm = self._swing(arm, s, result)
         solve_ms = (time.perf_counter() - t0) * 1000
@@ -328,6 +350,7 @@ class Session:
                           solve_ms, _last_lambda(result), drift_mm)
         with self.client.atomic():
             self._push(arm, s, result, m, readout)
+            self.extras.after_solve(arm, s, result, q_prev, new_solve)
         self.q = result.q.copy()
         self.last_result, self.last_readout = result, readout
         self.solved_version = version
@@ -342,8 +365,9 @@ class Session:
         self.q = arm.home.copy()
         self._base, self._last_key = None, None
         with self._lock:
-            keep = {k: getattr(self.settings, k) for k in ("show_ghosts", "show_ellipse",
-                                                           "reset", "lam", "max_iter", "tol_m")}
+            keep = {k: getattr(self.settings, k) for k in (
+                "show_ghosts", "show_ellipse", "reset", "lam", "max_iter", "tol_m", "lesson",
+                "lesson_seq", "replay", "compare", "map_metric", "recording")}
             solver = self.settings.solver
             if solver == "analytic" and arm.name not in ANALYTIC_ARMS:
                 solver = "adaptive"
@@ -391,6 +415,32 @@ class Session:
             q, _ = self_motion(arm, q, s.self_motion_rad / steps)
         drift_m = float(np.linalg.norm(fk_pose(arm, q)[: arm.position_dim, 3] - tip0))
         return replace(result, q=q), drift_m * 1000
+
+    def _open_lesson(self, s: Settings) -> Settings:
+        """Set the playground up as the lesson says and show its text, figures filled in."""
+        try:
+            lesson, markdown = self.extras.open_lesson(s.lesson)
+        except (PlaygroundError, StopIteration, ValueError, KeyError) as exc:
+            self.request(rejected=f"could not open lesson {s.lesson!r}: {exc}")
+            return s
+        setup = lesson.setup
+        arm = get_arm(setup.arm)
+        self._apply_reset(arm, rebuild=self.arm is None or arm.name != self.arm.name)
+        target = tuple(float(v) for v in setup.target_m) + (0.0,) * (3 - len(setup.target_m))
+        with self._lock:
+            self.settings = replace(self.settings, target_m=target, solver=setup.solver,
+                                    lam=float(setup.lam) if setup.lam else self.settings.lam,
+                                    branch=setup.branch if setup.branch in
+                                    ("nearest", "up", "down") else "nearest")
+            s = self.settings
+        if setup.start_rad is not None:
+            self.q = np.array(setup.start_rad, dtype=float)
+        self.gizmo.position = target
+        self.solver_dd.value = SOLVER_LABELS[s.solver]
+        self.lam_sl.value = s.lam
+        self.branch_dd.value = s.branch
+        self.extras.show_lesson(markdown)
+        return s
 
     def _restore_gizmos(self, s: Settings) -> None:
         """Put a gizmo that was sent a rejected pose back on the last good one."""
@@ -474,6 +524,11 @@ class Session:
             ghost.update(q)
         for i, ghost in enumerate(self.ghosts):
             ghost.set_visible(i < len(others))
+
+    @property
+    def plot_history(self) -> list:
+        """(t [s], σ1, σ2, w) of the last seconds, for the plot and its PNG export."""
+        return list(self._hist)
 
     def _push_plots(self, m, result: IKResult) -> None:
         t = time.perf_counter() - self._t0

@@ -1,0 +1,383 @@
+"""The playground's teaching panels: lessons, solver replay, pinv-vs-DLS ghosts, workspace maps
+and recordings.
+
+Each panel builds its GUI in the session's panel, records requests through
+``session.request`` (never solving in a callback), and updates its scene nodes from
+:meth:`Session.process` on the worker thread, through the ``after_solve`` hook.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from ..kinematics.arm import Arm
+from ..kinematics.errors import PlaygroundError
+from ..kinematics.jacobian import position_jacobian
+from ..kinematics.maps import planar_metric_map
+from ..kinematics.metrics import step_speed_deg_s
+from ..kinematics.numeric import IKResult, damped_step
+from ..lessons import load_lessons, render
+from ..recording import Recording
+from . import scene as sc
+
+if TYPE_CHECKING:
+    from .session import Session, Settings
+
+PINV_COLOR = (234, 88, 12)
+DLS_COLOR = (8, 145, 178)
+REPLAY_COLOR = (147, 51, 234)
+CONTROL_RATE_HZ = 100.0
+MAP_METRICS = ("off", "manipulability", "condition", "sigma_min")
+MAP_LABELS = {"manipulability": "w", "condition": "κ (log10)", "sigma_min": "σ_min"}
+
+# A perceptual dark-to-light map (viridis-like anchors), interpolated.
+_CMAP = np.array([(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)],
+                 dtype=float)
+
+
+def colorize(values: np.ndarray, mask: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """RGBA uint8 image of ``values`` scaled from ``lo`` to ``hi``; masked cells transparent."""
+    span = hi - lo if hi > lo else 1.0
+    t = np.clip((np.where(mask, values, lo) - lo) / span, 0.0, 1.0) * (len(_CMAP) - 1)
+    i = np.minimum(t.astype(int), len(_CMAP) - 2)
+    f = (t - i)[..., None]
+    rgb = _CMAP[i] * (1 - f) + _CMAP[i + 1] * f
+    alpha = np.where(mask, 200, 0)[..., None]
+    return np.concatenate([rgb, alpha], axis=-1).astype(np.uint8)
+
+
+def legend_html(label: str, lo: float, hi: float) -> str:
+    stops = ", ".join(f"rgb{tuple(int(c) for c in row)}" for row in _CMAP)
+    return (f'<div id="map-legend" style="font-size:0.8em">{label}: '
+            f'<span id="map-min">{lo:.4g}</span>'
+            f'<span style="display:inline-block;width:50%;height:0.8em;margin:0 6px;'
+            f'background:linear-gradient(to right, {stops})"></span>'
+            f'<span id="map-max">{hi:.4g}</span></div>')
+
+
+@dataclass(frozen=True)
+class StepComparison:
+    """One control step from the previous pose toward the target, pinv against DLS."""
+
+    q_pinv: np.ndarray
+    q_dls: np.ndarray
+    pinv_deg: float
+    dls_deg: float
+    pinv_speed_deg_s: float
+    dls_speed_deg_s: float
+    lam: float
+
+
+def compare_step(arm: Arm, q_prev: np.ndarray, target_m: np.ndarray, lam: float) -> StepComparison:
+    """The article's trade-off made visible: ``J⁺e`` against ``Jᵀ(JJᵀ + λ²I)⁻¹e`` from q_prev."""
+    from ..kinematics.fk import fk_position
+
+    J = position_jacobian(arm, q_prev)
+    e = target_m - fk_position(arm, q_prev)
+    dq_p = damped_step(J, e, 0.0)
+    dq_d = damped_step(J, e, lam)
+    return StepComparison(q_prev + dq_p, q_prev + dq_d,
+                          float(np.degrees(np.linalg.norm(dq_p))),
+                          float(np.degrees(np.linalg.norm(dq_d))),
+                          float(step_speed_deg_s(dq_p, CONTROL_RATE_HZ)),
+                          float(step_speed_deg_s(dq_d, CONTROL_RATE_HZ)), lam)
+
+
+def plot_png(history: list[tuple[float, float, float, float]], width: int = 640,
+             height: int = 320) -> bytes:
+    """σ1, σ2 and w over time as a PNG (drawn with Pillow, which viser already depends on)."""
+    from PIL import Image, ImageDraw
+
+    img = Image.new("RGB", (width, height), "white")
+    d = ImageDraw.Draw(img)
+    pad = 40
+    d.rectangle([pad, 10, width - 10, height - pad], outline=(120, 120, 120))
+    if len(history) >= 2:
+        a = np.array(history, dtype=float)
+        t = a[:, 0]
+        top = float(np.max(a[:, 1:])) or 1.0
+        for col, color, name in ((1, (37, 99, 235), "σ1"), (2, (220, 38, 38), "σ2"),
+                                 (3, (22, 163, 74), "w")):
+            xs = pad + (t - t[0]) / max(t[-1] - t[0], 1e-9) * (width - pad - 10)
+            ys = (height - pad) - a[:, col] / top * (height - pad - 10)
+            d.line(list(zip(xs.tolist(), ys.tolist())), fill=color, width=2)
+            d.text((pad + 10 + 40 * (col - 1), height - pad + 8), name, fill=color)
+        d.text((4, 10), f"{top:.3g}", fill=(60, 60, 60))
+        d.text((4, height - pad - 10), "0", fill=(60, 60, 60))
+        d.text((width - 90, height - pad + 8), f"{t[-1] - t[0]:.1f} s", fill=(60, 60, 60))
+    buf = io.BytesIO()
+    img.save(buf, format="PNG")
+    return buf.getvalue()
+
+
+class Extras:
+    """The teaching panels of one session."""
+
+    def __init__(self, session: Session, tabs):
+        self.s = session
+        gui = session.client.gui
+        self.lessons = {lang: load_lessons(lang) for lang in ("en", "ko")}
+        with tabs.add_tab("Lesson"):
+            self.lang_dd = gui.add_dropdown("language", ("en", "ko"), initial_value="en")
+            self.lesson_dd = gui.add_dropdown("lesson", self._titles("en"),
+                                              initial_value=self._titles("en")[0])
+            self.open_btn = gui.add_button("open lesson")
+            self.lesson_md = gui.add_markdown("", visible=False)
+        explore = tabs.add_tab("Explore")
+        with explore, gui.add_folder("Replay & compare"):
+            self.replay_cb = gui.add_checkbox("replay iterates", False,
+                                              hint="step through the last numeric solve")
+            self.replay_sl = gui.add_slider("iterate", min=0, max=1, step=1, initial_value=0)
+            self.replay_md = gui.add_html("")
+            self.compare_cb = gui.add_checkbox("pinv vs DLS", False,
+                                               hint="one control step from the last pose, "
+                                                    "both ways")
+            self.compare_md = gui.add_html("")
+        with explore, gui.add_folder("Workspace map"):
+            self.map_dd = gui.add_dropdown("map", MAP_METRICS, initial_value="off")
+            self.map_md = gui.add_html("")
+        with explore, gui.add_folder("Recording"):
+            self.rec_btn = gui.add_button("start recording")
+            self.save_btn = gui.add_button("save recording (CSV)")
+            self.targets_btn = gui.add_button("save targets for the mirror (CSV)")
+            self.replay_rec_btn = gui.add_button("replay recording")
+            self.png_btn = gui.add_button("export σ/w plot (PNG)")
+            self.rec_md = gui.add_html("")
+        self.recording: Recording | None = None
+        self._recording_on = False
+        self._rec_t0 = 0.0
+        self._map_key = None
+        self.map_image = None
+        self._wire()
+
+    def _titles(self, lang: str) -> tuple[str, ...]:
+        return tuple(lesson.title for lesson in self.lessons[lang])
+
+    # --- callbacks: record requests only ---------------------------------------------------
+
+    def _wire(self) -> None:
+        s = self.s
+
+        def user(handle, fn):
+            @handle.on_update
+            def _(event: viser.GuiEvent) -> None:
+                if event.client_id is not None:
+                    fn(event.target.value)
+
+        def set_lang(v):
+            if v in self.lessons:
+                self.lesson_dd.options = self._titles(v)
+                self.lesson_dd.value = self._titles(v)[0]
+
+        user(self.lang_dd, set_lang)
+
+        @self.open_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            lang = self.lang_dd.value
+            titles = self._titles(lang)
+            if self.lesson_dd.value in titles:
+                slug = self.lessons[lang][titles.index(self.lesson_dd.value)].slug
+                s.request(lesson=f"{lang}/{slug}", lesson_seq=s.settings.lesson_seq + 1)
+
+        user(self.replay_cb, lambda v: s.request(replay=bool(v)))
+        user(self.replay_sl, lambda v: s.request(replay_k=int(v)))
+        user(self.compare_cb, lambda v: s.request(compare=bool(v)))
+        user(self.map_dd, lambda v: s.request(map_metric=v) if v in MAP_METRICS else None)
+
+        @self.rec_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            s.request(recording=not s.settings.recording)
+
+        @self.save_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self._download(event.client, "recording.csv",
+                           lambda r: r.to_csv_text().encode())
+
+        @self.targets_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            self._download(event.client, "targets.csv",
+                           lambda r: r.targets_csv_text().encode())
+
+        @self.png_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if event.client is not None:
+                event.client.send_file_download("sigma_w.png", plot_png(list(s.plot_history)))
+
+        @self.replay_rec_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            rec = self.recording
+            if rec is None or len(rec) == 0:
+                self.rec_md.content = "<i>nothing recorded yet</i>"
+                return
+            self._start_replay(rec)
+
+    def _download(self, client, name: str, encode) -> None:
+        rec = self.recording
+        if client is None:
+            return
+        if rec is None or len(rec) == 0:
+            self.rec_md.content = "<i>nothing recorded yet</i>"
+            return
+        try:
+            client.send_file_download(name, encode(rec))
+        except PlaygroundError as exc:
+            self.rec_md.content = f"<i>{exc}</i>"
+
+    def _start_replay(self, rec: Recording) -> None:
+        """Feed the recorded targets back at their recorded times (a short-lived thread)."""
+        import threading
+
+        samples = list(rec)
+        s = self.s
+
+        def run() -> None:
+            t0 = time.perf_counter()
+            for sample in samples:
+                delay = sample.time_s - (time.perf_counter() - t0)
+                if delay > 0:
+                    time.sleep(delay)
+                target = tuple(sample.target_m) + (0.0,) * (3 - len(sample.target_m))
+                s.request(target_m=target, self_motion_rad=0.0, rejected="")
+                s.gizmo.position = target
+            self.rec_md.content = f"replayed {len(samples)} samples"
+
+        threading.Thread(target=run, name="replay", daemon=True).start()
+
+    # --- worker side -----------------------------------------------------------------------
+
+    def open_lesson(self, spec: str):
+        """(lesson, rendered Markdown) of ``"lang/slug"``."""
+        lang, slug = spec.split("/", 1)
+        lesson = next(ls for ls in self.lessons[lang] if ls.slug == slug)
+        return lesson, render(lesson)
+
+    def show_lesson(self, markdown: str) -> None:
+        self.lesson_md.content = markdown
+        self.lesson_md.visible = True
+
+    def on_arm(self, arm: Arm) -> None:
+        """The scene was rebuilt for ``arm``: make this panel's nodes anew."""
+        scene = self.s.client.scene
+        self.replay_ghost = sc.ArmVisual(scene, arm, "/replay", opacity=0.45,
+                                         color=REPLAY_COLOR)
+        self.pinv_ghost = sc.ArmVisual(scene, arm, "/cmp_pinv", opacity=0.45, color=PINV_COLOR)
+        self.dls_ghost = sc.ArmVisual(scene, arm, "/cmp_dls", opacity=0.45, color=DLS_COLOR)
+        for g in (self.replay_ghost, self.pinv_ghost, self.dls_ghost):
+            g.set_visible(False)
+        if self.map_image is not None:
+            self.map_image.remove()
+            self.map_image = None
+        self._map_key = None
+        self.map_dd.disabled = arm.task != "xy"
+
+    def remove_nodes(self) -> None:
+        for g in (self.replay_ghost, self.pinv_ghost, self.dls_ghost):
+            g.remove()
+
+    def after_solve(self, arm: Arm, st: Settings, result: IKResult, q_prev: np.ndarray,
+                    new_solve: bool) -> None:
+        self._replay(arm, st, result, new_solve)
+        self._compare(arm, st, q_prev, new_solve)
+        self._map(arm, st, result)
+        self._record(arm, st, result, new_solve)
+
+    def _replay(self, arm: Arm, st: Settings, result: IKResult, new_solve: bool) -> None:
+        hist = result.history or ()
+        if new_solve:
+            top = max(len(hist) - 1, 1)
+            self.replay_sl.max = top
+            self.replay_sl.value = len(hist) - 1 if hist else 0
+            k = len(hist) - 1
+        else:
+            k = st.replay_k
+        show = st.replay and len(hist) > 0
+        self.replay_ghost.set_visible(show)
+        if not show:
+            self.replay_md.content = ("<i>numeric solves only</i>" if st.replay else "")
+            return
+        k = int(np.clip(k, 0, len(hist) - 1))
+        it = hist[k]
+        self.replay_ghost.update(it.q)
+        self.replay_md.content = (
+            f'<div id="replay" style="font-size:0.85em">iterate <b id="replay-k">{k}</b> of '
+            f"{len(hist) - 1}: error <span id='replay-error'>{it.error_m * 1000:.4g}</span> mm, "
+            f"step <span id='replay-step'>{it.step_rad:.4g}</span> rad, "
+            f"λ <span id='replay-lambda'>{it.lam:.4g}</span>, σ_min {it.sigma_min:.4g}</div>")
+
+    def _compare(self, arm: Arm, st: Settings, q_prev: np.ndarray, new_solve: bool) -> None:
+        show = st.compare and arm.task != "pose"
+        self.pinv_ghost.set_visible(show)
+        self.dls_ghost.set_visible(show)
+        if not show:
+            self.compare_md.content = ""
+            return
+        if not new_solve:
+            return
+        lam = st.lam if st.lam > 0 else 0.01
+        target = np.array(st.target_m[: arm.position_dim])
+        c = compare_step(arm, q_prev, target, lam)
+        self.pinv_ghost.update(c.q_pinv)
+        self.dls_ghost.update(c.q_dls)
+        self.compare_md.content = (
+            '<div id="compare" style="font-size:0.85em">one step at '
+            f"{CONTROL_RATE_HZ:g} Hz from the last pose:<br>"
+            f"<span style='color:rgb{PINV_COLOR}'>pinv</span> "
+            f"<span id='cmp-pinv'>{c.pinv_deg:.4g}° → {c.pinv_speed_deg_s:,.0f} °/s</span><br>"
+            f"<span style='color:rgb{DLS_COLOR}'>DLS λ={lam:g}</span> "
+            f"<span id='cmp-dls'>{c.dls_deg:.4g}° → {c.dls_speed_deg_s:,.0f} °/s</span></div>")
+
+    def _map(self, arm: Arm, st: Settings, result: IKResult) -> None:
+        if st.map_metric == "off" or arm.task != "xy":
+            if self.map_image is not None:
+                self.map_image.visible = False
+            self.map_md.content = "" if arm.task == "xy" else "<i>planar arms only</i>"
+            return
+        branch = "down" if result.q[1] >= 0 else "up"
+        key = (arm.name, st.map_metric, branch)
+        if key == self._map_key:
+            self.map_image.visible = True
+            return
+        m = planar_metric_map(arm, st.map_metric, branch=branch, n=256)
+        values = m.values
+        label = MAP_LABELS[st.map_metric]
+        if st.map_metric == "condition":
+            values = np.log10(np.where(np.isfinite(values), values, 1e12))
+        lo, hi = (float(values[m.mask].min()), float(values[m.mask].max())) if m.mask.any() \
+            else (0.0, 1.0)
+        if st.map_metric == "condition":
+            hi = min(hi, 3.0)  # κ = 1000 and beyond all read as "singular"
+        image = colorize(values, m.mask, lo, hi)[::-1]  # image rows run top (max y) down
+        size = 2 * m.extent_m
+        if self.map_image is not None:
+            self.map_image.remove()
+        self.map_image = self.s.client.scene.add_image(
+            "/workspace_map", image, render_width=size, render_height=size, format="png",
+            position=(0.0, 0.0, -0.002), cast_shadow=False, receive_shadow=False)
+        self._map_key = key
+        radii = ", ".join(f"{r:.3f}" for r in m.singular_radii_m)
+        self.map_md.content = (legend_html(label, lo, hi) +
+                               f"<div style='font-size:0.8em'>branch {branch}; det J = 0 on "
+                               f"the circles r = {radii} m</div>")
+
+    def _record(self, arm: Arm, st: Settings, result: IKResult, new_solve: bool) -> None:
+        if st.recording and not self._recording_on:      # start: a fresh recording
+            self.recording = Recording()
+            self._rec_t0 = time.perf_counter()
+            self.rec_btn.label = "stop recording"
+        elif not st.recording and self._recording_on:    # stop: keep it for saving
+            self.rec_btn.label = "start recording"
+        self._recording_on = st.recording
+        if st.recording and new_solve:
+            target = st.target_m[: arm.position_dim]
+            self.recording.record_result(time.perf_counter() - self._rec_t0, arm, result,
+                                         target_m=target)
+        if self.recording is not None:
+            state = "recording" if st.recording else "stopped"
+            self.rec_md.content = (f"<span id='rec-count'>{len(self.recording)}</span> "
+                                   f"samples ({state})")
