@@ -1,0 +1,30 @@
+"""Suite-wide pytest settings.
+
+Some tests need tools a laptop may lack (Chromium, avr-gcc, libsimavr) and skip with a reason
+there. CI installs every one of them and sets ``IKP_REQUIRE_ALL=1``: then a skip would hide a
+missing install step, so it fails instead. The only skips allowed in CI are the opt-in
+real-hardware tests, which need ``--hw-port``.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+ALLOWED_SKIP_MARK = "--hw-port"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if os.environ.get("IKP_REQUIRE_ALL") != "1" or not report.skipped:
+        return
+    reason = str(report.longrepr[-1]) if isinstance(report.longrepr, tuple) else str(
+        report.longrepr)
+    if ALLOWED_SKIP_MARK in reason:
+        return
+    report.outcome = "failed"
+    report.longrepr = (f"skipped in CI, where every tool is installed (IKP_REQUIRE_ALL=1): "
+                       f"{reason}")
