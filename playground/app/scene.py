@@ -10,7 +10,7 @@ import numpy as np
 import viser
 
 from ..kinematics.arm import Arm
-from ..kinematics.fk import joint_frames
+from ..kinematics.fk import joint_rotations
 from ..kinematics.rotations import matrix_to_wxyz
 
 LINK_COLORS = ((52, 120, 246), (234, 88, 12), (22, 163, 74), (147, 51, 234), (219, 39, 119),
@@ -35,65 +35,73 @@ def _z_to(direction: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-def arm_points(arm: Arm, q: np.ndarray) -> np.ndarray:
-    """Joint origins then the tool point, shape (n + 1, 3) [m]."""
-    return joint_frames(arm, q)[:, :3, 3]
+def frame_names(arm: Arm, prefix: str) -> list[str]:
+    """Scene names of the joint frames (nested like the chain), then the tool."""
+    names, path = [], prefix
+    for i in range(arm.dof):
+        path = f"{path}/j{i}"
+        names.append(path)
+    names.append(f"{path}/tool")
+    return names
 
 
-def link_segments(arm: Arm) -> list[tuple[int, int]]:
-    """Index pairs of consecutive points that are a visible link (zero-length ones skipped)."""
-    pts = arm_points(arm, arm.home)
-    return [(i, i + 1) for i in range(len(pts) - 1) if np.linalg.norm(pts[i + 1] - pts[i]) > 1e-6]
-
+def local_rotations_wxyz(arm: Arm, q: np.ndarray) -> np.ndarray:
+    """Each joint frame's rotation relative to its parent, ``origin_R · Rot(axis, q)``, as
+    quaternions (n, 4)."""
+    R = arm.origins[:, :3, :3] @ joint_rotations(arm, np.asarray(q, dtype=float))
+    return np.array([matrix_to_wxyz(r) for r in R])
 
 
 class ArmVisual:
-    """An arm drawn as cylinders (links) and spheres (joints); solid or ghost."""
+    """An arm drawn as a scene-graph chain: one frame node per joint, nested like the arm.
+
+    Each joint node sits at its parent transform's offset and turns by its joint angle; the
+    link (a cylinder to the next joint) and the joint ball are static children. Moving the arm
+    therefore only re-sends one orientation per joint.
+    """
 
     def __init__(self, scene: viser.SceneApi, arm: Arm, prefix: str, *, opacity: float | None,
                  color: tuple[int, int, int] | None = None, show_frame: bool = False):
         self.arm = arm
-        self.segments = link_segments(arm)
+        self.names = frame_names(arm, prefix)
         r = 0.012 * arm.reach.outer_m / 0.35
-        pts = arm_points(arm, arm.home)
-        self.links = []
-        for k, (i, j) in enumerate(self.segments):
-            length = float(np.linalg.norm(pts[j] - pts[i]))
-            self.links.append(scene.add_cylinder(
-                f"{prefix}/link{k}", radius=r, height=length,
-                color=color or LINK_COLORS[k % len(LINK_COLORS)], opacity=opacity,
-                cast_shadow=False, receive_shadow=False))
-        self.joints = [scene.add_icosphere(f"{prefix}/joint{i}", radius=1.5 * r,
-                                           color=color or JOINT_COLOR, opacity=opacity,
-                                           subdivisions=2, cast_shadow=False)
-                       for i in range(arm.dof)]
-        self.frame = (scene.add_frame(f"{prefix}/tool", axes_length=3.5 * r, axes_radius=0.25 * r)
-                      if show_frame else None)
+        self.root = scene.add_frame(prefix, show_axes=False)
+        self.frames = []
+        self.statics = []
+        offsets = [arm.origins[i, :3, 3] for i in range(1, arm.dof)] + [arm.tool[:3, 3]]
+        wxyz = local_rotations_wxyz(arm, arm.home)
+        for i, name in enumerate(self.names[:-1]):
+            self.frames.append(scene.add_frame(name, show_axes=False,
+                                               position=tuple(arm.origins[i, :3, 3]),
+                                               wxyz=tuple(wxyz[i])))
+            self.statics.append(scene.add_icosphere(
+                f"{name}/ball", radius=1.5 * r, color=color or JOINT_COLOR, opacity=opacity,
+                subdivisions=2, cast_shadow=False))
+            d = np.asarray(offsets[i], dtype=float)
+            length = float(np.linalg.norm(d))
+            if length > 1e-6:
+                self.statics.append(scene.add_cylinder(
+                    f"{name}/link", radius=r, height=length,
+                    color=color or LINK_COLORS[i % len(LINK_COLORS)], opacity=opacity,
+                    position=tuple(0.5 * d), wxyz=tuple(_z_to(d / length)),
+                    cast_shadow=False, receive_shadow=False))
+        self.tool = scene.add_frame(self.names[-1], show_axes=show_frame,
+                                    axes_length=3.5 * r, axes_radius=0.25 * r,
+                                    position=tuple(arm.tool[:3, 3]),
+                                    wxyz=tuple(matrix_to_wxyz(arm.tool[:3, :3])))
         self.visible = True
 
     def update(self, q: np.ndarray) -> None:
-        frames = joint_frames(self.arm, q)
-        pts = frames[:, :3, 3]
-        for handle, (i, j) in zip(self.links, self.segments):
-            d = pts[j] - pts[i]
-            handle.position = tuple(0.5 * (pts[i] + pts[j]))
-            handle.wxyz = tuple(_z_to(d / np.linalg.norm(d)))
-        for handle, p in zip(self.joints, pts[:-1]):
-            handle.position = tuple(p)
-        if self.frame is not None:
-            self.frame.position = tuple(pts[-1])
-            self.frame.wxyz = tuple(matrix_to_wxyz(frames[-1, :3, :3]))
+        for handle, wxyz in zip(self.frames, local_rotations_wxyz(self.arm, q)):
+            handle.wxyz = tuple(wxyz)
 
     def set_visible(self, visible: bool) -> None:
-        if visible == self.visible:
-            return
-        self.visible = visible
-        for h in self.links + self.joints + ([self.frame] if self.frame else []):
-            h.visible = visible
+        if visible != self.visible:
+            self.visible = visible
+            self.root.visible = visible  # children follow their parent
 
     def remove(self) -> None:
-        for h in self.links + self.joints + ([self.frame] if self.frame else []):
-            h.remove()
+        self.root.remove()
 
 
 def circle_segments(center, radius: float, n: int = 96, normal: str = "z") -> np.ndarray:

@@ -43,6 +43,7 @@ SOLVER_LABELS = {"adaptive": "adaptive DLS", "dls": "DLS (fixed λ)", "pinv": "p
                  "analytic": "analytic"}
 OBJECTIVES = ("none", "limits", "manipulability", "obstacle")
 PLOT_SECONDS = 10.0
+PLOT_PERIOD_S = 0.1
 ELLIPSE_SCALE_M = 0.25      # a 1 m/rad semi-axis of the velocity ellipse is drawn 0.25 m long
 SELF_MOTION_MAX_RAD = 1.5   # the self-motion slider's range
 DISPLAY_LIMIT_M = 100.0     # targets farther than this are drawn at this distance (same ray)
@@ -116,6 +117,7 @@ class Session:
         self._last_key: Settings | None = None
         self._t0 = time.perf_counter()
         self._hist: deque = deque(maxlen=400)
+        self._plot_sent = -1.0
         self._build_gui()
         self.extras = Extras(self, self.tabs)
         self._build_scene(arm)
@@ -351,6 +353,8 @@ class Session:
         with self.client.atomic():
             self._push(arm, s, result, m, readout)
             self.extras.after_solve(arm, s, result, q_prev, new_solve)
+        # Send now: viser otherwise holds a window's messages for up to 1/60 s.
+        self.client.flush()
         self.q = result.q.copy()
         self.last_result, self.last_readout = result, readout
         self.solved_version = version
@@ -536,7 +540,9 @@ class Session:
                            m.manipulability))
         while self._hist and self._hist[0][0] < t - PLOT_SECONDS:
             self._hist.popleft()
-        if len(self._hist) >= 2:
+        # The plot re-sends its whole window each time: 10 Hz is smooth enough to watch.
+        if len(self._hist) >= 2 and t - self._plot_sent >= PLOT_PERIOD_S:
+            self._plot_sent = t
             cols = np.array(self._hist).T
             self.sigma_plot.data = tuple(np.ascontiguousarray(c) for c in cols)
         if result.history:

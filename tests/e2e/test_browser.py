@@ -1,0 +1,135 @@
+"""End to end: the real playground in headless Chromium (software WebGL).
+
+Starts a Playground in this process, opens it in Debian's /usr/bin/chromium through
+Playwright (never a downloaded browser), waits for the readout panel the session pushes,
+saves a screenshot to ``artifacts/e2e-playground.png`` and checks that the 3D canvas actually
+drew something (the arm's links are saturated blue and orange on a white/grey background).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from playground.app.server import Playground
+from playground.kinematics.analytic import planar2_ik
+from playground.kinematics.arm import get_arm
+from playground.kinematics.fk import fk_pose
+
+CHROMIUM = "/usr/bin/chromium"
+ROOT = Path(__file__).resolve().parents[2]
+ARTIFACT = ROOT / "artifacts" / "e2e-playground.png"
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+    "--ignore-gpu-blocklist", "--disable-dev-shm-usage", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--no-first-run",
+]
+
+pytestmark = [
+    pytest.mark.browser,
+    pytest.mark.skipif(not os.access(CHROMIUM, os.X_OK),
+                       reason=f"{CHROMIUM} is not installed (apt-get install chromium)"),
+]
+
+
+@pytest.fixture
+def app():
+    a = Playground("127.0.0.1", 0, "planar2")
+    yield a
+    a.stop()
+
+
+@pytest.fixture
+def page():
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        try:
+            pg = browser.new_page(viewport={"width": 1280, "height": 800})
+            pg.set_default_timeout(30_000)
+            yield pg
+        finally:
+            browser.close()
+
+
+def _overlay_boxes(page) -> list[dict]:
+    """Bounding boxes of the HTML that floats over the canvas (control panel, notifications):
+    every absolutely/fixed positioned element with text that doesn't contain the canvas."""
+    return page.evaluate("""() => {
+        const canvas = document.querySelector('canvas');
+        const out = [];
+        for (const el of document.querySelectorAll('body *')) {
+            const pos = getComputedStyle(el).position;
+            if ((pos !== 'absolute' && pos !== 'fixed') || el.contains(canvas)) continue;
+            if (!el.innerText || !el.innerText.trim()) continue;
+            const r = el.getBoundingClientRect();
+            if (r.width > 0 && r.height > 0)
+                out.push({x: r.x, y: r.y, width: r.width, height: r.height});
+        }
+        return out;
+    }""")
+
+
+def _canvas_pixels(image, box: dict, overlays: list[dict]) -> dict:
+    """What the WebGL canvas drew, with the HTML floating over it painted white: its colour
+    spread and how many pixels look like the arm's links (blue (52, 120, 246) and orange
+    (234, 88, 12), as shaded by the scene's lights)."""
+    from PIL import Image
+
+    img = np.asarray(image.convert("RGB")).astype(int)
+    x0, y0 = int(box["x"]), int(box["y"])
+    region = img[y0:int(box["y"] + box["height"]), x0:int(box["x"] + box["width"])].copy()
+    for o in overlays:
+        ox0, oy0 = max(int(o["x"]) - x0 - 1, 0), max(int(o["y"]) - y0 - 1, 0)
+        region[oy0:oy0 + int(o["height"]) + 3, ox0:ox0 + int(o["width"]) + 3] = 255
+    r, g, b = region[..., 0], region[..., 1], region[..., 2]
+    blue = int(((b - r > 60) & (b - g > 30)).sum())
+    orange = int(((r - b > 80) & (r - g > 30)).sum())
+    return {"blue": blue, "orange": orange, "arm": blue > 500 and orange > 300,
+            "spread": float(region.reshape(-1, 3).std(axis=0).max()),
+            "overlays": len(overlays), "canvas": Image.fromarray(region.astype(np.uint8))}
+
+
+def test_playground_renders_in_headless_chromium(app, page):
+    from PIL import Image  # Pillow comes with viser (through imageio)
+
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(f"http://127.0.0.1:{app.port}/")
+    canvas = page.locator("canvas").first
+    canvas.wait_for(state="visible")
+
+    status = page.locator("#ro-status")
+    status.wait_for()                                   # the session's first readout arrived
+    assert status.inner_text().strip() == "converged"
+    arm = get_arm("planar2")
+    q_down, _, _ = planar2_ik(*arm.link_lengths_m, *fk_pose(arm, arm.home)[:2, 3])
+    for name, q in zip(arm.joint_names, np.degrees(q_down)):
+        shown = page.locator(f"#ro-q-{name}").inner_text().strip().rstrip("°")
+        assert abs(float(shown) - q) <= 0.0005 + 1e-9, (name, shown)
+    assert len(app.sessions) == 1                       # the page registered as a client
+
+    box = canvas.bounding_box()
+    assert box and box["width"] > 100 and box["height"] > 100, box
+    ARTIFACT.parent.mkdir(parents=True, exist_ok=True)
+    # SwiftShader on a busy machine may take a while to draw: look until the arm shows up.
+    deadline = time.monotonic() + 30
+    while True:
+        page.wait_for_timeout(500)
+        png = page.screenshot(path=str(ARTIFACT))
+        found = _canvas_pixels(Image.open(io.BytesIO(png)), box, _overlay_boxes(page))
+        if found["arm"] or time.monotonic() > deadline:
+            break
+    assert ARTIFACT.stat().st_size > 0
+    assert found["overlays"], "found no control panel over the canvas"
+    found["canvas"].save(ARTIFACT.with_name("e2e-canvas-only.png"))
+    assert found["spread"] > 5, "the canvas is one uniform colour"
+    assert found["arm"], (f"no arm in the render: {found['blue']} blue, {found['orange']} orange "
+                          f"pixels; see {ARTIFACT}")
+    assert not errors, errors
