@@ -40,19 +40,21 @@ class Candidate:
 def nearest_representative(arm: Arm, q: np.ndarray, near: np.ndarray) -> np.ndarray:
     """Shift each angle by whole turns to the copy closest to ``near`` that is within limits.
 
-    Where no copy is within the joint's limits, the angle closest to ``near`` is kept (and the
-    caller's limit check will reject the solution).
+    ``q`` is one pose ``(n,)`` or several ``(S, n)``. Where no copy is within a joint's limits,
+    the copy closest to ``near`` is kept (and the caller's limit check rejects the solution).
     """
+    q = np.asarray(q, dtype=float)
+    near = np.asarray(near, dtype=float)
     two_pi = 2 * math.pi
-    out = []
-    for qi, ni, lo, hi in zip(np.asarray(q, dtype=float).tolist(),
-                              np.asarray(near, dtype=float).tolist(),
-                              arm.lower_rad.tolist(), arm.upper_rad.tolist()):
-        base = qi + two_pi * round((ni - qi) / two_pi)
-        options = [base + two_pi * k for k in (-2, -1, 0, 1, 2)]
-        inside = [v for v in options if lo - 1e-9 <= v <= hi + 1e-9]
-        out.append(min(inside or options, key=lambda v: abs(v - ni)))
-    return np.array(out)
+    base = q + two_pi * np.round((near - q) / two_pi)
+    options = base[..., None] + two_pi * np.arange(-2, 3)           # (..., n, 5)
+    inside = ((options >= arm.lower_rad[:, None] - 1e-9)
+              & (options <= arm.upper_rad[:, None] + 1e-9))
+    dist = np.abs(options - near[..., None])
+    # Prefer copies inside the limits: push the others behind every inside copy.
+    rank = np.where(inside, dist, dist + 1e9)
+    pick = np.argmin(rank, axis=-1)
+    return np.take_along_axis(options, pick[..., None], axis=-1)[..., 0]
 
 
 def joint_distance(a: np.ndarray, b: np.ndarray) -> float:
@@ -74,17 +76,17 @@ def choose(arm: Arm, solutions: list[HasBranch], current: np.ndarray | None = No
         names = sorted({s.branch for s in solutions})
         raise InvalidInput(f"unknown branch {prefer!r} for {arm.name}; expected nearest or "
                            f"one of {', '.join(names)}")
-    feasible = []
-    for s in solutions:
-        q = nearest_representative(arm, s.q, current)
-        if arm.within_limits(q):
-            feasible.append((s, q))
-    if prefer != "nearest":
-        feasible = [(s, q) for s, q in feasible if _matches(s.branch, prefer)]
-    if not feasible:
+    if not solutions:
         return None
-    s, q = min(feasible, key=lambda sq: joint_distance(sq[1], current))
-    return Candidate(s.branch, q)
+    reps = nearest_representative(arm, np.array([s.q for s in solutions]), current)
+    ok = arm.within_limits(reps)
+    if prefer != "nearest":
+        ok &= np.array([_matches(s.branch, prefer) for s in solutions])
+    if not np.any(ok):
+        return None
+    dist = np.where(ok, np.linalg.norm(reps - current, axis=-1), np.inf)
+    i = int(np.argmin(dist))  # ties go to the first listed branch
+    return Candidate(solutions[i].branch, reps[i])
 
 
 def _matches(branch: str, prefer: str) -> bool:
