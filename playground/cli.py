@@ -195,7 +195,24 @@ def cmd_bench(args) -> int:
 def cmd_serve(args) -> int:
     from .app.server import serve
 
-    return serve(host=args.host, port=args.port, arm_name=args.arm)
+    return serve(host=args.host, port=args.port, arm_name=args.arm, urdf=args.urdf,
+                 tip_link=args.tip)
+
+
+def cmd_export_urdf(args) -> int:
+    from .robots import arm_to_urdf
+
+    text = arm_to_urdf(get_arm(args.arm))
+    if args.output in (None, "-"):
+        sys.stdout.write(text)
+    else:
+        try:
+            with open(args.output, "w", encoding="utf-8") as fh:
+                fh.write(text)
+        except OSError as exc:
+            raise InvalidInput(f"cannot write {args.output!r}: {exc.strerror}") from None
+        print(f"wrote {args.output}", file=sys.stderr)
+    return 0
 
 
 # --- parser ---------------------------------------------------------------------------------
@@ -219,7 +236,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="address to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--port", type=int, default=8080)
     p.add_argument("--arm", default="planar2", help=f"initial arm: {', '.join(PRESETS)}")
+    p.add_argument("--urdf", metavar="FILE", help="also offer (and start with) this URDF's arm")
+    p.add_argument("--tip", metavar="LINK", help="the URDF link the tool sits on")
     p.set_defaults(func=cmd_serve)
+
+    p = sub.add_parser("export-urdf", help="write an arm preset as a URDF")
+    _arm_arg(p)
+    p.add_argument("-o", "--output", metavar="FILE", help="file to write (default: stdout)")
+    p.set_defaults(func=cmd_export_urdf)
 
     p = sub.add_parser("arms", help="list the arm presets")
     p.add_argument("--json", action="store_true")

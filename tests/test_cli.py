@@ -7,6 +7,7 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from playground.kinematics.arm import PRESETS
@@ -193,3 +194,24 @@ def test_bench_reports_success_rates():
     assert next(r for r in rows if r["solver"] == "analytic")["success"] == 1.0
     proc = run("bench", "--arm", "planar2", "--n", "5")
     assert proc.returncode == 2 and "at least 10" in one_line_error(proc)
+
+
+def test_export_urdf_round_trips_every_preset(tmp_path):
+    from playground.kinematics.arm import PRESETS as presets
+    from playground.kinematics.fk import fk_pose
+    from playground.robots import arm_from_urdf
+
+    for name in ("planar2", "planar3", "desk3", "arm6"):
+        out = run("export-urdf", "--arm", name)
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.lstrip().startswith("<?xml")
+        loaded = arm_from_urdf(out.stdout)
+        arm = presets[name]
+        q = arm.random_q(np.random.default_rng(3), 20)
+        # Both are the same chain of float transforms: agreement to round-off (1e-12 m).
+        assert np.allclose(fk_pose(loaded, q), fk_pose(arm, q), atol=1e-12)
+    path = tmp_path / "arm6.urdf"
+    out = run("export-urdf", "--arm", "arm6", "-o", str(path))
+    assert out.returncode == 0 and path.read_text().count('type="revolute"') == 6
+    bad = run("export-urdf", "--arm", "nope")
+    assert bad.returncode != 0 and "known arms" in bad.stderr

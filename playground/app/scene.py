@@ -104,6 +104,29 @@ class ArmVisual:
         self.root.remove()
 
 
+class UrdfView:
+    """A URDF's own meshes, drawn by viser's URDF helper and posed like the solved arm."""
+
+    def __init__(self, client: viser.ClientHandle, arm: Arm, path):
+        from viser.extras import ViserUrdf
+
+        self.root = client.scene.add_frame("/urdf", show_axes=False)
+        self.view = ViserUrdf(client, path, root_node_name="/urdf")
+        names = list(self.view.get_actuated_joint_names())
+        self.index = [names.index(n) if n in names else -1 for n in arm.joint_names]
+        self.cfg = np.zeros(len(names))
+
+    def update(self, q: np.ndarray) -> None:
+        for i, k in enumerate(self.index):
+            if k >= 0:
+                self.cfg[k] = q[i]
+        self.view.update_cfg(self.cfg)
+
+    def remove(self) -> None:
+        self.view.remove()
+        self.root.remove()
+
+
 def circle_segments(center, radius: float, n: int = 96, normal: str = "z") -> np.ndarray:
     """A circle as (n, 2, 3) line segments in the plane normal to ``normal``."""
     t = np.linspace(0, 2 * np.pi, n + 1)

@@ -11,10 +11,11 @@ import sys
 import threading
 import time
 import traceback
+from pathlib import Path
 
 import viser
 
-from ..kinematics.arm import get_arm
+from ..kinematics.arm import PRESETS, get_arm, register_arm
 from .session import Session
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
@@ -82,7 +83,17 @@ class Worker:
 class Playground:
     """The viser server, the worker and the sessions, wired together."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2"):
+    def __init__(self, host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
+                 urdf: str | None = None, tip_link: str | None = None):
+        self.urdf_paths: dict[str, Path] = {}
+        if urdf is not None:
+            from ..robots import arm_from_urdf
+
+            arm = arm_from_urdf(Path(urdf), tip_link)
+            if arm.name not in PRESETS or PRESETS[arm.name] is not arm:
+                register_arm(arm)
+            self.urdf_paths[arm.name] = Path(urdf).resolve()
+            arm_name = arm.name
         get_arm(arm_name)  # fail early, with the list of known arms
         self.arm_name = arm_name
         self.server = LocalOnlyViserServer(host=host, port=port, verbose=False)
@@ -100,7 +111,7 @@ class Playground:
         return self.server.get_port()
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        session = Session(client, self.arm_name, self.worker.notify)
+        session = Session(client, self.arm_name, self.worker.notify, self.urdf_paths)
         with self._lock:
             self.sessions[client.client_id] = session
         self.worker.notify(session)
@@ -125,13 +136,14 @@ def is_loopback(host: str) -> bool:
         return False
 
 
-def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2") -> int:
+def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
+          urdf: str | None = None, tip_link: str | None = None) -> int:
     """Run the playground until Ctrl-C."""
     if not is_loopback(host):
         print(f"ik-playground: WARNING: binding {host}: anyone who can reach port {port} can "
               f"steer the arm (and, with a hardware mirror, the servos). There is no login.",
               file=sys.stderr)
-    app = Playground(host, port, arm_name)
+    app = Playground(host, port, arm_name, urdf, tip_link)
     shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
     print(f"ik-playground: open http://{shown}:{app.port}/ in a browser (Ctrl-C stops)",
           flush=True)

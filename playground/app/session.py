@@ -98,8 +98,10 @@ class Session:
     """The state and the views of one connected browser tab."""
 
     def __init__(self, client: viser.ClientHandle, arm_name: str,
-                 notify: Callable[[Session], None]):
+                 notify: Callable[[Session], None], urdf_paths: dict | None = None):
         self.client = client
+        self.urdf_paths = dict(urdf_paths or {})
+        self.urdf_view = None
         self._notify = notify
         self._lock = threading.Lock()
         arm = get_arm(arm_name)
@@ -252,6 +254,11 @@ class Session:
                                    dimensions=(0.12 * r, 0.12 * r, 0.04 * r),
                                    position=(0.0, 0.0, -0.02 * r)))
         self.visual = sc.ArmVisual(scene, arm, "/arm", opacity=None, show_frame=True)
+        if self.urdf_view is not None:
+            self.urdf_view.remove()
+            self.urdf_view = None
+        if arm.name in self.urdf_paths:
+            self.urdf_view = sc.UrdfView(self.client, arm, self.urdf_paths[arm.name])
         n_ghosts = {"planar2": 1, "desk3": 3, "arm6": 7}.get(arm.name, 0)
         self.ghosts = [sc.ArmVisual(scene, arm, f"/ghost{i}", opacity=0.25, color=sc.GHOST_COLOR)
                        for i in range(n_ghosts)]
@@ -488,6 +495,8 @@ class Session:
 
     def _push(self, arm: Arm, s: Settings, result: IKResult, m, readout: Readout) -> None:
         self.visual.update(result.q)
+        if self.urdf_view is not None:
+            self.urdf_view.update(result.q)
         tip = fk_pose(arm, result.q)[:3, 3]
         target = np.array(s.target_m)
         if arm.task == "xy":

@@ -254,6 +254,18 @@ def _build_presets() -> dict[str, Arm]:
 PRESETS: dict[str, Arm] = _build_presets()
 
 
+BUILT_IN = tuple(PRESETS)
+
+
+def register_arm(arm: Arm) -> Arm:
+    """Make ``arm`` (e.g. one loaded from a URDF) known to :func:`get_arm` by its name."""
+    if arm.name in BUILT_IN:
+        raise InvalidInput(f"arm name {arm.name!r} is taken by a built-in preset; built-ins: "
+                           f"{', '.join(BUILT_IN)}")
+    PRESETS[arm.name] = arm
+    return arm
+
+
 def get_arm(name: str) -> Arm:
     """The preset called ``name``; an unknown name raises InvalidInput listing the known ones."""
     try:

@@ -17,8 +17,8 @@ def make_playground() -> Iterator[Callable[..., Playground]]:
     an OS-assigned port (``.port``); every one started is stopped after the test."""
     started: list[Playground] = []
 
-    def make(arm_name: str = "planar2") -> Playground:
-        app = Playground("127.0.0.1", 0, arm_name)
+    def make(arm_name: str = "planar2", **kwargs) -> Playground:
+        app = Playground("127.0.0.1", 0, arm_name, **kwargs)
         started.append(app)
         return app
 

@@ -1,0 +1,41 @@
+"""The hardware mirror: every solved pose to real servos, safe by construction.
+
+Data flows one way: pose → :class:`SafetyFilter` (reject non-finite, clamp, speed/accel limit,
+ramp, calibrate to µs) → protocol (firmware lines or Pololu Maestro bytes) → serial port.
+
+* ``safety``       — :class:`SafetyFilter`, :class:`SafetyConfig` (pure, no I/O)
+* ``calibration``  — radians → microseconds per joint, TOML files and templates
+* ``protocol``     — the firmware wire protocol: encoders, decoders, a byte-by-byte parser
+* ``maestro``      — Pololu Maestro compact-protocol encoders
+* ``transport``    — opening serial ports / pyserial URLs, with helpful errors; listing ports
+* ``mirror``       — :class:`Mirror`: the send thread, faults, reconnects, e-stop, state
+* ``emulator``     — an emulated board (firmware protocol) on a pty, with fault injection
+* ``commands``     — ``add_commands(subparsers)``: the ``mirror``, ``ports``, ``calibrate`` CLI
+
+Importing this package loads neither pyserial nor the emulator; the names below load lazily.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "Mirror": "mirror", "MirrorState": "mirror", "FrameRecord": "mirror",
+    "SafetyFilter": "safety", "SafetyConfig": "safety", "SafetyOutput": "safety",
+    "Calibration": "calibration", "JointCalibration": "calibration",
+    "default_calibration": "calibration", "load_calibration": "calibration",
+    "PtyEmulator": "emulator", "EmulatedDevice": "emulator", "EmulatorConfig": "emulator",
+    "add_commands": "commands",
+    "MirrorError": "errors", "CalibrationError": "errors", "FrameError": "errors",
+    "ProtocolError": "errors", "PortError": "errors", "PortMissing": "errors",
+    "PortBusy": "errors", "PortPermissionDenied": "errors", "PortUnavailable": "errors",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{module}", __name__), name)

@@ -1,0 +1,347 @@
+"""Command line for the hardware mirror: ``mirror``, ``ports`` and ``calibrate``.
+
+``add_commands(subparsers)`` registers them on the main ``ik-playground`` parser; each sets
+``func(args) -> exit status``. Exit status: 0 success, 1 when something failed (a row was
+skipped, the device never answered or the arm did not arrive), 2 for bad input, 130 after
+Ctrl-C (which sends the e-stop first). Messages go to stderr, results to stdout.
+
+Also runnable alone: ``python -m playground.hardware.commands mirror --arm planar2 ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..kinematics.arm import PRESETS, Arm, get_arm
+from ..kinematics.errors import InvalidInput, PlaygroundError
+from ..kinematics.solve import ALL_SOLVERS, DEFAULT_SOLVER, solve
+from .calibration import default_calibration, load_calibration, template_toml
+from .safety import DEFAULT_ACCEL_DEG_S2, DEFAULT_RAMP_S, DEFAULT_SPEED_DEG_S
+
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+def _say(message: str) -> None:
+    print(f"ik-playground: {message}", file=sys.stderr, flush=True)
+
+
+# --- targets CSV ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TargetRow:
+    """One data row of a targets file: ``position_m`` or, when unusable, ``error``."""
+
+    row: int                                  # 1-based data row
+    line: int                                 # line in the file
+    position_m: tuple[float, ...] | None = None
+    error: str | None = None
+
+
+def read_targets(path: str | Path, arm: Arm) -> list[TargetRow]:
+    """Rows of ``x, y[, z]`` in meters (as many as the arm's position has), with an optional
+    header naming the columns. Blank lines and lines starting with ``#`` are ignored. A row
+    that is not all finite numbers comes back with ``error`` set (never as zeros)."""
+    names = ("x", "y", "z")[: arm.position_dim]
+    want = ", ".join(names)
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise InvalidInput(f"cannot read targets {str(path)!r}: {exc.strerror}") from None
+    order = list(range(len(names)))
+    out: list[TargetRow] = []
+    header_seen = False
+    for line_no, cells in enumerate(csv.reader(text.splitlines()), 1):
+        cells = [c.strip() for c in cells]
+        if not cells or all(not c for c in cells) or cells[0].startswith("#"):
+            continue
+        if not header_seen and not out and all(_is_name(c) for c in cells):
+            header = [c.lower() for c in cells]
+            if sorted(header) != sorted(names):
+                raise InvalidInput(f"{path}: header {','.join(cells)!r} does not match "
+                                   f"{arm.name}'s targets; expected {','.join(names)}")
+            order = [header.index(n) for n in names]
+            header_seen = True
+            continue
+        row = len(out) + 1
+        if len(cells) != len(names):
+            out.append(TargetRow(row, line_no, error=f"expected {len(names)} values "
+                                 f"({want} in m), got {len(cells)}: {','.join(cells)!r}"))
+            continue
+        values, bad = [], None
+        for i in order:
+            try:
+                v = float(cells[i])
+            except ValueError:
+                v = math.nan
+            if not math.isfinite(v):
+                bad = cells[i]
+                break
+            values.append(v)
+        if bad is not None:
+            out.append(TargetRow(row, line_no, error=f"not a number: {bad!r} (expected finite "
+                                 f"{want} in m)"))
+        else:
+            out.append(TargetRow(row, line_no, position_m=tuple(values)))
+    return out
+
+
+def _is_name(cell: str) -> bool:
+    """A header cell: letters that are not a number word ("nan", "inf" are data, and bad)."""
+    if not cell.isalpha():
+        return False
+    try:
+        float(cell)
+    except ValueError:
+        return True
+    return False
+
+
+# --- mirror -----------------------------------------------------------------------------------
+
+class _Trace:
+    """Every frame written, one line each: seconds since start, kind, seq, the frame."""
+
+    def __init__(self, path: str):
+        self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        self.t0 = time.perf_counter()
+
+    def __call__(self, rec) -> None:
+        data = rec.data.decode("ascii").rstrip("\n") if rec.data[:1] == b"$" else \
+            rec.data.hex(" ")
+        self.file.write(f"{rec.t_written - self.t0:.6f} {rec.kind} {rec.seq} {data}\n")
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _positive(name: str, value, allow_zero: bool = False) -> float:
+    if value is None or not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+        raise InvalidInput(f"{name} must be a finite number {'≥' if allow_zero else '>'} 0, "
+                           f"got {value!r}")
+    return float(value)
+
+
+def cmd_mirror(args) -> int:
+    from .mirror import MAX_RATE_HZ, Mirror
+
+    arm = get_arm(args.arm)
+    if args.calibration:
+        calibration, settings = load_calibration(args.calibration, arm)
+    else:
+        calibration, settings = default_calibration(arm), {}
+    speed = _positive("--speed", args.speed if args.speed is not None
+                      else settings.get("speed_deg_s", DEFAULT_SPEED_DEG_S))
+    accel = _positive("--accel", args.accel if args.accel is not None
+                      else settings.get("accel_deg_s2", DEFAULT_ACCEL_DEG_S2), allow_zero=True)
+    ramp = _positive("--ramp", args.ramp if args.ramp is not None
+                     else settings.get("ramp_s", DEFAULT_RAMP_S), allow_zero=True)
+    if not (math.isfinite(args.rate) and 1 <= args.rate <= MAX_RATE_HZ):
+        raise InvalidInput(f"--rate must be 1…{MAX_RATE_HZ:g} Hz, got {args.rate:g}")
+    rows = read_targets(args.targets, arm)
+    if not rows:
+        raise InvalidInput(f"{args.targets}: no target rows (expected "
+                           f"{', '.join(('x', 'y', 'z')[: arm.position_dim])} in m per row)")
+
+    trace = _Trace(args.trace) if args.trace else None
+    mirror = Mirror(arm, args.port, device=args.device, calibration=calibration,
+                    rate_hz=args.rate, speed_deg_s=speed, accel_deg_s2=accel, ramp_s=ramp,
+                    baudrate=args.baud, on_event=lambda m: _say(f"mirror: {m}"),
+                    on_frame=trace, realtime=args.realtime)
+    period = 1.0 / args.rate
+    skipped: list[int] = []
+    sent = 0
+    try:
+        mirror.start()
+        if not mirror.wait_until(lambda s: s.streaming, args.connect_timeout):
+            st = mirror.state
+            _say(f"no device streaming on {args.port} after {args.connect_timeout:g} s: "
+                 f"{st.last_error or 'no answer'}")
+            return EXIT_FAILED
+        q = np.array(mirror.state.q_sent_rad or calibration.home_rad)
+        last_sid = 0
+        for r in rows:
+            if r.error is not None:
+                _say(f"row {r.row} (line {r.line}): {r.error}; skipped, not sent")
+                skipped.append(r.row)
+                continue
+            try:
+                result = solve(arm, r.position_m, solver=args.solver, q0=q)
+            except PlaygroundError as exc:
+                _say(f"row {r.row} (line {r.line}): {exc}; skipped, not sent")
+                skipped.append(r.row)
+                continue
+            if not result.converged:
+                _say(f"row {r.row} (line {r.line}): {result.status.value}: {result.message}; "
+                     f"skipped, not sent")
+                skipped.append(r.row)
+                continue
+            q = result.q
+            last_sid = mirror.submit(q)
+            # one row per mirror period: wait for the frame computed from this pose
+            if not mirror.wait_until(lambda s, sid=last_sid: s.submit_id_sent >= sid,
+                                     max(10 * period, args.connect_timeout)):
+                _say(f"row {r.row}: the device is gone ({mirror.state.last_error}); stopping")
+                return EXIT_FAILED
+            sent += 1
+        arrived = last_sid == 0 or mirror.wait_until(
+            lambda s: s.arrived and s.submit_id_sent >= last_sid, args.arrive_timeout)
+    except KeyboardInterrupt:
+        ok = mirror.estop(wait_s=0.5)
+        _say("interrupted: e-stop " + ("sent, the device holds" if ok else
+                                        "could not be sent (port down); the device watchdog "
+                                        "holds after 500 ms"))
+        mirror.close()
+        return EXIT_INTERRUPTED
+    finally:
+        mirror.close()
+        if trace is not None:
+            trace.close()
+    st = mirror.state
+    print(_summary(arm, rows, sent, skipped, st, arrived))
+    if not arrived:
+        _say(f"the arm did not arrive within {args.arrive_timeout:g} s "
+             f"({st.last_error or 'no acknowledgement of the final pose'})")
+    return 0 if arrived and not skipped else EXIT_FAILED
+
+
+def _summary(arm, rows, sent, skipped, st, arrived) -> str:
+    lines = [f"mirror {arm.name} on {st.port} ({st.device}, {st.rate_hz:g} Hz): "
+             f"{len(rows)} rows, {sent} sent, {len(skipped)} skipped"
+             + (f" (rows {', '.join(map(str, skipped))})" if skipped else "")]
+    nacks = ", ".join(f"{k} {v}" for k, v in st.nack_reasons) or "none"
+    lines.append(f"frames {st.frames_sent} ({st.poses_sent} poses), acks {st.acks}, nacks "
+                 f"{st.nacks} ({nacks}), missing acks {st.missing_acks}, corrupt replies "
+                 f"{st.bad_frames}, reconnects {max(0, st.connects - 1)}, device resets "
+                 f"{st.device_resets}")
+    limited = ", ".join(f"{n} {c}" for n, c in st.limited_by_joint) or "none"
+    lines.append(f"speed/accel limited frames per joint: {limited}; rejected poses "
+                 f"{st.rejected_poses}, clamped poses {st.clamped_poses}")
+    if st.q_sent_rad is not None:
+        deg = ", ".join(f"{math.degrees(v):.2f}" for v in st.q_sent_rad)
+        us = ", ".join(map(str, st.pulse_us))
+        lines.append(f"{'arrived at' if arrived else 'last sent'} ({deg})° = ({us}) µs")
+    return "\n".join(lines)
+
+
+# --- ports, calibrate -------------------------------------------------------------------------
+
+def cmd_ports(args) -> int:
+    from .transport import format_ports, list_serial_ports
+
+    ports = list_serial_ports()
+    if args.json:
+        print(json.dumps([{"device": p.device, "description": p.description,
+                           "vid": p.vid, "pid": p.pid, "vid_pid": p.vid_pid,
+                           "serial_number": p.serial_number, "manufacturer": p.manufacturer}
+                          for p in ports], indent=2))
+    else:
+        print(format_ports(ports))
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    arm = get_arm(args.arm)
+    text = template_toml(arm)
+    if args.output in (None, "-"):
+        sys.stdout.write(text)
+        return 0
+    path = Path(args.output)
+    if path.exists() and not args.force:
+        raise InvalidInput(f"{path} exists; pass --force to overwrite it")
+    path.write_text(text, encoding="utf-8")
+    _say(f"wrote a calibration template for {arm.name} to {path}")
+    return 0
+
+
+# --- parser -----------------------------------------------------------------------------------
+
+def add_commands(subparsers) -> None:
+    """Register ``mirror``, ``ports`` and ``calibrate`` on an argparse subparsers object."""
+    arms = ", ".join(PRESETS)
+    p = subparsers.add_parser(
+        "mirror", help="stream a CSV of targets through the solver to real servos",
+        description="Solve each row of --targets (x, y[, z] in m) from the last pose and "
+                    "mirror it to the servos, one row per period, then hold the last target "
+                    "until the arm has arrived. Unreachable or non-numeric rows are reported "
+                    "and skipped. Ctrl-C sends an e-stop.")
+    p.add_argument("--arm", required=True, help=f"one of: {arms}")
+    p.add_argument("--port", required=True, metavar="URL",
+                   help="/dev/ttyUSB0, COM3, socket://HOST:PORT, loop:// or 'emulator' "
+                        "(a built-in emulated board on a pty)")
+    p.add_argument("--targets", required=True, metavar="FILE.csv",
+                   help="one target per row, x,y[,z] in m; optional header x,y[,z]")
+    p.add_argument("--rate", type=float, default=50.0, metavar="HZ",
+                   help="frames per second, 1…100 (default 50)")
+    p.add_argument("--calibration", metavar="FILE",
+                   help="calibration TOML (see `ik-playground calibrate`); default: joint i "
+                        "on channel i, 500–2500 µs over 180°")
+    p.add_argument("--device", choices=("firmware", "maestro"), default="firmware",
+                   help="the project firmware protocol (default) or a Pololu Maestro")
+    p.add_argument("--speed", type=float, metavar="DEG_S",
+                   help=f"per-joint speed limit [°/s] (default {DEFAULT_SPEED_DEG_S:g})")
+    p.add_argument("--accel", type=float, metavar="DEG_S2",
+                   help=f"per-joint acceleration limit [°/s²], 0 = none "
+                        f"(default {DEFAULT_ACCEL_DEG_S2:g})")
+    p.add_argument("--ramp", type=float, metavar="S",
+                   help=f"ramp time after every (re)connect [s] (default {DEFAULT_RAMP_S:g})")
+    p.add_argument("--solver", choices=ALL_SOLVERS, default=DEFAULT_SOLVER,
+                   help=f"default: {DEFAULT_SOLVER}")
+    p.add_argument("--baud", type=int, default=115200, help="baud rate (default 115200)")
+    p.add_argument("--connect-timeout", type=float, default=5.0, metavar="S",
+                   help="how long to wait for the device to answer (default 5)")
+    p.add_argument("--arrive-timeout", type=float, default=15.0, metavar="S",
+                   help="how long to hold the last target waiting for arrival (default 15)")
+    p.add_argument("--trace", metavar="FILE", help="write every frame sent to FILE")
+    p.add_argument("--realtime", action="store_true",
+                   help="run the send thread under SCHED_FIFO (Linux; needs privileges) "
+                        "for steadier timing on a busy machine")
+    p.set_defaults(func=cmd_mirror)
+
+    p = subparsers.add_parser("ports", help="list serial ports (description, VID:PID, serial)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_ports)
+
+    p = subparsers.add_parser("calibrate", help="write a commented calibration template (TOML)")
+    p.add_argument("--arm", required=True, help=f"one of: {arms}")
+    p.add_argument("-o", "--output", metavar="FILE", help="where to write it (default: stdout)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing file")
+    p.set_defaults(func=cmd_calibrate)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):
+        self.exit(EXIT_BAD_INPUT, f"ik-playground: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """A parser with just these commands (cli.py adds them to the main one)."""
+    parser = _Parser(prog="ik-playground")
+    sub = parser.add_subparsers(dest="command", parser_class=_Parser, required=True)
+    add_commands(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except PlaygroundError as exc:
+        _say(str(exc))
+        return EXIT_BAD_INPUT if isinstance(exc, InvalidInput) else EXIT_FAILED
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

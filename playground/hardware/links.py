@@ -1,0 +1,266 @@
+"""Host side of each device kind: what bytes to send for a pose, a heartbeat or a stop, and
+what the bytes coming back mean. No I/O here; the mirror owns the port and the clock.
+
+``FirmwareLink`` speaks the project protocol (protocol.py): every frame carries a seq and is
+acked or nacked; acks not seen within ``ack_timeout_s`` count as missing. ``MaestroLink``
+speaks Pololu's compact protocol (maestro.py): set-target commands are not answered, so every
+``query_every`` frames it asks Get Errors and counts each 2-byte answer as the ack.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+from . import maestro
+from .errors import FrameError
+from .protocol import (
+    HOST_TYPES,
+    Ack,
+    Nack,
+    Ready,
+    WatchdogTrip,
+    encode_heartbeat,
+    encode_pose,
+    encode_stop,
+    next_seq,
+    parse_device_message,
+)
+from .protocol import FrameParser as _FrameParser
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """Something the device said (or failed to say).
+
+    kind: ``ack``, ``late_ack`` (after it was counted missing), ``nack``, ``ready``,
+    ``watchdog``, ``bad_frame`` (a corrupt reply),
+    ``echo`` (our own frame came back: a loopback), ``unexpected``, ``missing_ack``,
+    ``device_error`` (Maestro error bits).
+    """
+
+    kind: str
+    seq: int | None = None
+    detail: str = ""
+    settled: bool = False     # ack: the acked pose frame was the settled target
+    channels: int | None = None
+
+
+class FirmwareLink:
+    kind = "firmware"
+
+    def __init__(self, channels: int, ack_timeout_s: float = 0.25):
+        self.channels = channels
+        self.ack_timeout_s = ack_timeout_s
+        self.seq = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """A new connection: nothing confirmed, nothing pending (seq keeps counting)."""
+        self.parser = _FrameParser()
+        self.pending: dict[int, tuple[float, bool | None]] = {}   # seq → (t_sent, settled)
+        self.expired: deque[int] = deque(maxlen=256)               # seqs given up on
+        self.confirmed = False
+        self.device_channels: int | None = None
+        self.firmware: str | None = None
+
+    def _take_seq(self) -> int:
+        s = self.seq
+        self.seq = next_seq(s)
+        return s
+
+    def on_open(self, port) -> list[LinkEvent]:
+        return []
+
+    def pose(self, pulse_by_channel: list[int], now: float, settled: bool) -> tuple[bytes, int]:
+        seq = self._take_seq()
+        frame = encode_pose(seq, pulse_by_channel)
+        self.pending[seq] = (now, settled)
+        return frame, seq
+
+    def heartbeat(self, now: float, count_missing: bool = True) -> tuple[bytes, int]:
+        """``$H``; with ``count_missing=False`` (probing a device that may still be booting)
+        a missing ack is not counted."""
+        seq = self._take_seq()
+        self.pending[seq] = (now, False) if count_missing else (now, None)
+        return encode_heartbeat(seq), seq
+
+    def stop(self, now: float) -> tuple[bytes, int]:
+        seq = self._take_seq()
+        self.pending[seq] = (now, False)
+        return encode_stop(seq), seq
+
+    def feed(self, data: bytes, now: float) -> list[LinkEvent]:
+        events: list[LinkEvent] = []
+        for item in self.parser.feed(data):
+            if isinstance(item, FrameError):
+                events.append(LinkEvent("bad_frame", item.seq, f"{item.reason}: {item}"))
+                continue
+            if item.type in HOST_TYPES:
+                events.append(LinkEvent("echo", None, f"${item.type} came back"))
+                continue
+            try:
+                msg = parse_device_message(item)
+            except FrameError as exc:
+                events.append(LinkEvent("bad_frame", None, f"{exc.reason}: {exc}"))
+                continue
+            if isinstance(msg, Ack):
+                sent = self.pending.pop(msg.seq, None)
+                if sent is None and msg.seq in self.expired:
+                    self.confirmed = True       # late, but the device is there
+                    events.append(LinkEvent("late_ack", msg.seq))
+                elif sent is None:
+                    events.append(LinkEvent("unexpected", msg.seq,
+                                            f"ack for seq {msg.seq}, which is not awaiting one"))
+                else:
+                    self.confirmed = True
+                    events.append(LinkEvent("ack", msg.seq, settled=bool(sent[1])))
+            elif isinstance(msg, Nack):
+                if msg.seq is not None:
+                    self.pending.pop(msg.seq, None)
+                self.confirmed = True
+                events.append(LinkEvent("nack", msg.seq, msg.reason))
+            elif isinstance(msg, Ready):
+                self.device_channels, self.firmware = msg.channels, msg.firmware
+                self.confirmed = True
+                events.append(LinkEvent("ready", None, msg.firmware, channels=msg.channels))
+            elif isinstance(msg, WatchdogTrip):
+                events.append(LinkEvent("watchdog", None, msg.action))
+        return events
+
+    def expire(self, now: float) -> list[LinkEvent]:
+        late = [s for s, (t, _) in self.pending.items() if now - t > self.ack_timeout_s]
+        events = [LinkEvent("missing_ack", s) for s in late if self.pending[s][1] is not None]
+        for s in late:
+            del self.pending[s]
+            self.expired.append(s)
+        return events
+
+
+class MaestroLink:
+    kind = "maestro"
+
+    def __init__(self, channels: tuple[int, ...], speed_units: list[int] | None = None,
+                 accel_units: list[int] | None = None, query_every: int = 5,
+                 ack_timeout_s: float = 0.25):
+        self.channel_ids = tuple(channels)
+        self.speed_units = speed_units
+        self.accel_units = accel_units
+        self.query_every = max(1, query_every)
+        self.ack_timeout_s = ack_timeout_s
+        self.seq = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.buf = bytearray()
+        self.queries: deque[tuple[float, int, bool]] = deque()   # (t_sent, seq, settled)
+        self.confirmed = False
+        self.device_channels = None
+        self.firmware = "maestro"
+        self._frames = 0
+        self._last_pulses: list[int] | None = None
+
+    def _query(self, now: float, settled: bool) -> bytes:
+        seq = self.seq
+        self.seq = next_seq(seq)
+        self.queries.append((now, seq, settled))
+        return maestro.get_errors()
+
+    def setup_bytes(self) -> bytes:
+        """Speed and acceleration limits on every channel (a second line of defence)."""
+        out = b""
+        for i, ch in enumerate(self.channel_ids):
+            if self.speed_units is not None:
+                out += maestro.set_speed(ch, self.speed_units[i])
+            if self.accel_units is not None:
+                out += maestro.set_acceleration(ch, self.accel_units[i])
+        return out
+
+    def handshake(self, port, timeout_s: float = 0.3) -> tuple[str, list[float] | None, int]:
+        """Right after opening: clear the errors, set the limits and read where each servo is.
+
+        Returns (status, positions [µs] in joint order or None when unknown, error bits).
+        status: ``ok``; ``silent`` (no answer); ``echo`` (our own bytes came back: a loopback);
+        ``garbage`` (error bits beyond bit 8 or positions beyond 14 bits: not a Maestro).
+        Only ``ok`` confirms the device. A position of 0 means "no pulses yet": unknown.
+        """
+        import time
+
+        n = len(self.channel_ids)
+        sent = maestro.get_errors() + self.setup_bytes() + \
+            b"".join(maestro.get_position(ch) for ch in self.channel_ids)
+        port.write(sent)
+        want, got = 2 + 2 * n, bytearray()
+        deadline = time.monotonic() + timeout_s
+        while len(got) < want and time.monotonic() < deadline:
+            chunk = port.read(want - len(got))
+            if chunk:
+                got += chunk
+            else:
+                time.sleep(0.002)
+        if len(got) < want:
+            return ("echo" if got and sent.startswith(bytes(got)) else "silent"), None, 0
+        if sent.startswith(bytes(got)):
+            return "echo", None, 0
+        bits = maestro.decode_u16(bytes(got[:2]))
+        qus = [maestro.decode_u16(bytes(got[2 + 2 * i: 4 + 2 * i])) for i in range(n)]
+        if bits >> len(maestro.ERROR_BITS) or any(v > maestro.MAX_VALUE_14BIT for v in qus):
+            return "garbage", None, bits
+        self.confirmed = True
+        if any(v == 0 for v in qus):
+            return "ok", None, bits
+        return "ok", [v / 4.0 for v in qus], bits
+
+    def pose(self, pulse_by_joint: list[int], now: float, settled: bool) -> tuple[bytes, int]:
+        out = b"".join(maestro.set_target(ch, int(p))
+                       for ch, p in zip(self.channel_ids, pulse_by_joint))
+        self._last_pulses = list(pulse_by_joint)
+        self._frames += 1
+        seq = self.seq
+        if self._frames % self.query_every == 0 or settled:
+            out += self._query(now, settled)
+        return out, seq
+
+    def heartbeat(self, now: float, count_missing: bool = True) -> tuple[bytes, int]:
+        seq = self.seq
+        return self._query(now, False), seq
+
+    def stop(self, now: float) -> tuple[bytes, int]:
+        """The Maestro has no stop command: re-assert the last targets (hold) and query."""
+        out = b""
+        if self._last_pulses is not None:
+            out = b"".join(maestro.set_target(ch, int(p))
+                           for ch, p in zip(self.channel_ids, self._last_pulses))
+        seq = self.seq
+        return out + self._query(now, False), seq
+
+    def feed(self, data: bytes, now: float) -> list[LinkEvent]:
+        events: list[LinkEvent] = []
+        self.buf += data
+        while len(self.buf) >= 2:
+            reply, self.buf = bytes(self.buf[:2]), self.buf[2:]
+            if not self.queries:
+                events.append(LinkEvent("unexpected", None, f"unasked bytes {reply.hex(' ')}"))
+                continue
+            _, seq, settled = self.queries.popleft()
+            bits = maestro.decode_u16(reply)
+            if bits >> len(maestro.ERROR_BITS):    # no such error bits: not a Maestro reply
+                events.append(LinkEvent("bad_frame", seq, f"reply {reply.hex(' ')} to Get "
+                                        f"Errors has undefined bits set"))
+                self.buf.clear()
+                continue
+            self.confirmed = True
+            if bits:
+                events.append(LinkEvent("device_error", seq,
+                                        ", ".join(maestro.error_names(bits))))
+            else:
+                events.append(LinkEvent("ack", seq, settled=settled))
+        return events
+
+    def expire(self, now: float) -> list[LinkEvent]:
+        events = []
+        while self.queries and now - self.queries[0][0] > self.ack_timeout_s:
+            _, seq, _ = self.queries.popleft()
+            events.append(LinkEvent("missing_ack", seq))
+            self.buf.clear()   # replies may have been lost mid-way: resynchronise
+        return events

@@ -1,0 +1,35 @@
+"""`ik-playground serve --urdf`: a URDF's arm is offered, solved and drawn with its meshes."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from playground.kinematics.arm import PRESETS, get_arm
+from playground.kinematics.fk import fk_pose
+from playground.robots import arm_to_urdf
+
+from .wsclient import FakeBrowser, numbers
+
+
+def test_a_urdf_arm_is_served_solved_and_drawn(make_playground, tmp_path):
+    text = arm_to_urdf(get_arm("desk3")).replace('robot name="desk3"', 'robot name="urdfdesk"')
+    path = tmp_path / "urdfdesk.urdf"
+    path.write_text(text)
+    app = make_playground(urdf=str(path))
+    try:
+        assert app.arm_name == "urdfdesk" and "urdfdesk" in PRESETS
+        with FakeBrowser(app.port) as b:
+            r = b.wait_readout(lambda r: r["ro-status"] == "converged")
+            arm = get_arm("urdfdesk")
+            home = fk_pose(arm, arm.home)[:3, 3]
+            # The readout prints the target to 4 decimals: half a unit of that.
+            assert np.allclose(numbers(r["ro-target"]), home, atol=5e-5)
+            # viser's URDF helper drew the file's own link geometry under /urdf.
+            assert any(name.startswith("/urdf/") for name in b.nodes), sorted(b.nodes)[:20]
+            target = (0.15, 0.05, 0.12)
+            b.drag(target)
+            r = b.wait_readout(lambda r: np.allclose(numbers(r["ro-target"]), target,
+                                                     atol=5e-5))
+            assert r["ro-status"] == "converged"
+    finally:
+        PRESETS.pop("urdfdesk", None)
