@@ -1,4 +1,4 @@
-"""Command line: ``ik-playground [serve|arms|fk|solve|metrics|table|bench] ...``.
+"""Command line: ``ik-playground [serve|arms|fk|solve|metrics|table|bench|mirror|ports|...]``.
 
 Degrees and meters at this edge; radians inside. Exit status 0 on success, 1 when a solve
 fails (unreachable, not converged, no solution within the limits), 2 for bad input — always
@@ -291,6 +291,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
+
+    from .hardware.commands import add_commands  # mirror, ports, calibrate (no pyserial import)
+
+    add_commands(sub)
     return parser
 
 

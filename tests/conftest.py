@@ -28,3 +28,11 @@ def pytest_runtest_makereport(item, call):
     report.outcome = "failed"
     report.longrepr = (f"skipped in CI, where every tool is installed (IKP_REQUIRE_ALL=1): "
                        f"{reason}")
+
+
+def pytest_addoption(parser):
+    """Register the real-hardware options here too, so ``pytest --hw-port PORT`` works from
+    the project root (pytest reads options only from conftests loaded at startup)."""
+    from hardware.options import add_hw_options
+
+    add_hw_options(parser)

@@ -1,0 +1,192 @@
+"""The command line: `mirror` end to end against the built-in emulator, `ports`,
+`calibrate`, the targets CSV, Ctrl-C, and bad input."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from playground.hardware.calibration import default_calibration, load_calibration
+from playground.hardware.commands import add_commands, main, read_targets
+from playground.hardware.protocol import decode_frame, parse_host_command
+from playground.kinematics.arm import get_arm
+from playground.kinematics.errors import InvalidInput
+
+ARM = get_arm("planar2")
+CAL = default_calibration(ARM)
+
+
+def run(capsys, *argv):
+    rc = main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def trace_frames(path):
+    """(kind, frame) for every line of a --trace file."""
+    out = []
+    for line in path.read_text().splitlines():
+        _, kind, _, frame = line.split(" ", 3)
+        out.append((kind, frame.encode()))
+    return out
+
+
+def test_add_commands_registers_three_subcommands():
+    parser = argparse.ArgumentParser()
+    add_commands(parser.add_subparsers(dest="command"))
+    for argv in (["mirror", "--arm", "planar2", "--port", "loop://", "--targets", "t.csv"],
+                 ["ports"], ["calibrate", "--arm", "desk3"]):
+        args = parser.parse_args(argv)
+        assert callable(args.func)
+
+
+def test_mirror_end_to_end_skips_nan_and_unreachable_rows(capsys, tmp_path):
+    targets = tmp_path / "targets.csv"
+    # row 1 reachable, row 2 NaN, row 3 unreachable (0.5 m below the base; the closest pose
+    # would swing theta1 to −90°), rows 4, 5 reachable, row 6 the wrong column count
+    targets.write_text("x,y\n0.25,0.15\nnan,0.1\n0.0,-0.5\n0.22,0.18\n0.20,0.20\n0.2\n")
+    trace = tmp_path / "trace.txt"
+    rc, out, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
+                       "--targets", str(targets), "--rate", "100", "--ramp", "0.2",
+                       "--trace", str(trace))
+    assert rc == 1                                          # rows were skipped
+    assert "row 2 (line 3): not a number: 'nan'" in err
+    assert "row 3 (line 4): unreachable" in err and "beyond the 350.0 mm reach" in err
+    assert "row 6 (line 7): expected 2 values" in err
+    assert err.count("skipped, not sent") == 3
+    assert "6 rows, 3 sent, 3 skipped (rows 2, 3, 6)" in out
+    assert "arrived at" in out and "nacks 0" in out
+
+    frames = trace_frames(trace)
+    poses = [parse_host_command(decode_frame(f), channels=2).pulse_us
+             for kind, f in frames if kind == "pose"]
+    assert poses[0] == CAL.pulses_us(CAL.home_rad)          # ramped in from home
+    # every reachable row has theta1 in (0°, 90°), so theta1's pulse stays above 1500 µs;
+    # the unreachable row's closest pose (theta1 ≈ −90°, ≈ 500 µs) never went out
+    assert min(p[0] for p in poses) > 1500
+    assert all(500 <= v <= 2500 for p in poses for v in p)
+    final = np.radians([float(v) for v in out.split("arrived at (")[1].split(")")[0]
+                        .split(",")])
+    assert np.hypot(*(np.array([0.2 * np.cos(final[0]) + 0.15 * np.cos(final.sum()),
+                                0.2 * np.sin(final[0]) + 0.15 * np.sin(final.sum())])
+                      - (0.20, 0.20))) < 1e-3               # it is at the last good row
+    assert frames[-1][0] == "stop"
+
+
+def test_mirror_all_good_rows_exit_0(capsys, tmp_path):
+    targets = tmp_path / "t.csv"
+    targets.write_text("0.25,0.15\n0.24,0.16\n# a comment\n\n0.23,0.17\n")
+    rc, out, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
+                       "--targets", str(targets), "--rate", "50", "--ramp", "0.1")
+    assert rc == 0, err
+    assert "3 rows, 3 sent, 0 skipped" in out and "arrived at" in out
+
+
+def test_mirror_reports_a_missing_port(capsys, tmp_path):
+    targets = tmp_path / "t.csv"
+    targets.write_text("0.25,0.15\n")
+    rc, _, err = run(capsys, "mirror", "--arm", "planar2", "--port", str(tmp_path / "ttyNONE"),
+                     "--targets", str(targets), "--connect-timeout", "0.3")
+    assert rc == 1
+    assert "does not exist" in err and "ik-playground ports" in err
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--rate", "500"], "--rate must be 1…100 Hz, got 500"),
+    (["--speed", "-1"], "--speed must be a finite number > 0"),
+    (["--arm", "robot9"], "unknown arm 'robot9'"),
+])
+def test_mirror_bad_input_exits_2(capsys, tmp_path, extra, match):
+    targets = tmp_path / "t.csv"
+    targets.write_text("0.25,0.15\n")
+    argv = ["mirror", "--arm", "planar2", "--port", "emulator", "--targets", str(targets)]
+    rc, _, err = run(capsys, *argv, *extra)
+    assert rc == 2 and match in err
+
+
+def test_mirror_bad_files_exit_2(capsys, tmp_path):
+    rc, _, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
+                     "--targets", str(tmp_path / "none.csv"))
+    assert rc == 2 and "cannot read targets" in err
+    targets = tmp_path / "t.csv"
+    targets.write_text("0.25,0.15\n")
+    cal = tmp_path / "cal.toml"
+    cal.write_text('arm = "planar2"\n[joints.theta1]\nchannel = 9\n[joints.theta2]\n')
+    rc, _, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
+                     "--targets", str(targets), "--calibration", str(cal))
+    assert rc == 2 and "channels 0…1" in err
+
+
+def test_read_targets(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text("y, x\n0.1, 0.2\n1e-1,inf\n, 0.3\n")
+    rows = read_targets(path, ARM)
+    assert rows[0].position_m == (0.2, 0.1)             # header order respected
+    assert rows[1].error.startswith("not a number: 'inf'")
+    assert rows[2].error.startswith("not a number: ''")  # an empty cell is never 0
+    path.write_text("x,y,z\n0,0,0\n")
+    with pytest.raises(InvalidInput, match="expected x,y"):
+        read_targets(path, ARM)
+    path.write_text("nan,inf\n0.1,0.2\n")              # not a header: number words
+    assert [r.error is None for r in read_targets(path, ARM)] == [False, True]
+    path.write_text("0.1,0.1,0.2\n0.1,0.1\n")
+    rows = read_targets(path, get_arm("desk3"))
+    assert rows[0].position_m == (0.1, 0.1, 0.2) and "expected 3 values" in rows[1].error
+
+
+def test_calibrate_writes_a_template_that_loads(capsys, tmp_path):
+    path = tmp_path / "desk3.toml"
+    rc, _, err = run(capsys, "calibrate", "--arm", "desk3", "-o", str(path))
+    assert rc == 0 and "wrote a calibration template" in err
+    cal, safety = load_calibration(path, get_arm("desk3"))
+    assert cal.joints == default_calibration(get_arm("desk3")).joints
+    assert safety["speed_deg_s"] == 400.0
+    rc, _, err = run(capsys, "calibrate", "--arm", "desk3", "-o", str(path))
+    assert rc == 2 and "--force" in err
+    rc, out, _ = run(capsys, "calibrate", "--arm", "planar2")
+    assert rc == 0 and out.startswith("# Mirror calibration for planar2")
+
+
+def test_ports(capsys):
+    rc, out, _ = run(capsys, "ports")
+    assert rc == 0
+    assert out.startswith("DEVICE") or out.startswith("no serial ports found")
+    rc, out, _ = run(capsys, "ports", "--json")
+    assert rc == 0 and out.strip().startswith("[")
+
+
+def test_ctrl_c_sends_the_estop(tmp_path):
+    targets = tmp_path / "long.csv"
+    rows = [f"{0.25 + 0.02 * math.sin(k / 20):.5f},{0.15 + 0.02 * math.cos(k / 20):.5f}"
+            for k in range(3000)]                      # 30 s at 100 Hz: Ctrl-C comes first
+    targets.write_text("\n".join(rows) + "\n")
+    trace = tmp_path / "trace.txt"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "playground.hardware.commands", "mirror", "--arm", "planar2",
+         "--port", "emulator", "--targets", str(targets), "--rate", "100", "--ramp", "0.1",
+         "--trace", str(trace)], stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            line = proc.stderr.readline()
+            if "ramping in" in line or not line:
+                break
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "interrupted: e-stop sent, the device holds" in err
+    kinds = [k for k, _ in trace_frames(trace)]
+    assert "pose" in kinds and "stop" in kinds
+    assert "pose" not in kinds[kinds.index("stop"):]     # nothing moves after the e-stop

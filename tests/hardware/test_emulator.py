@@ -1,0 +1,191 @@
+"""The device emulator: the firmware's rules with a hand-driven clock, then on a real pty
+(through pyserial) with each fault injected."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+import serial
+
+from playground.hardware.emulator import EmulatedDevice, EmulatorConfig, PtyEmulator
+from playground.hardware.errors import FrameError
+from playground.hardware.protocol import (
+    Ack,
+    FrameParser,
+    Nack,
+    Ready,
+    WatchdogTrip,
+    checksum,
+    encode_heartbeat,
+    encode_pose,
+    encode_stop,
+    parse_device_message,
+)
+from playground.hardware.transport import open_port
+
+from ._helpers import wait_for
+
+
+def replies(frames: list[bytes]) -> list:
+    out = []
+    for item in FrameParser().feed(b"".join(frames)):
+        out.append(item if isinstance(item, FrameError) else parse_device_message(item))
+    return out
+
+
+@pytest.fixture
+def dev():
+    d = EmulatedDevice(EmulatorConfig(channels=2, slew_us_s=1000.0), now=0.0)
+    assert replies(d.boot(0.0)) == [Ready(2, "emulator-1.0")]
+    return d
+
+
+def test_acks_applies_and_slews(dev):
+    assert replies(dev.feed(encode_pose(1, [1500, 2000]), 0.0)) == [Ack(1)]
+    assert dev.applied == [(1, (1500, 2000))]
+    dev.tick(0.1)                       # 1000 µs/s × 0.1 s = 100 µs toward 2000
+    assert dev.position_us == [1500.0, 1600.0] and not dev.arrived
+    dev.tick(0.5)
+    assert dev.position_us == [1500.0, 2000.0] and dev.arrived
+
+
+def test_nacks_say_why_and_apply_nothing(dev):
+    bad_sum = b"$P,2,1500,1500*00\n"
+    out = replies(dev.feed(bad_sum, 0.0))
+    assert out == [Nack(2, "checksum")]
+    body = b"P,3,1500,2600"
+    out = replies(dev.feed(b"$" + body + b"*" + f"{checksum(body):02X}".encode() + b"\n", 0.0))
+    assert out == [Nack(3, "range")]
+    assert replies(dev.feed(encode_pose(4, [1500]), 0.0)) == [Nack(4, "format")]
+    # truncated, then interrupted by a new frame: the fragment is rejected, never applied
+    assert replies(dev.feed(b"$P,5,1500,15" + encode_heartbeat(6), 0.0)) == \
+        [Nack(5, "format"), Ack(6)]
+    assert dev.applied == []
+    assert dev.counters.nacks == {"checksum": 1, "format": 2, "range": 1}
+
+
+def test_watchdog_holds_after_500_ms_and_reports_once(dev):
+    dev.feed(encode_pose(1, [1500, 2500]), 0.0)
+    dev.tick(0.2)                                  # moving at 1000 µs/s: 1500 → 1700 so far
+    assert dev.tick(0.45) == []                    # 450 ms: not yet
+    assert replies(dev.tick(0.51)) == [WatchdogTrip("hold")]
+    assert dev.target_us == [1500, 2010]           # holds where it is, not the old target
+    assert dev.tick(1.5) == [] and dev.counters.watchdog_trips == 1
+    assert replies(dev.feed(encode_heartbeat(2), 1.6)) == [Ack(2)]
+    assert not dev.watchdog_tripped
+
+
+def test_watchdog_can_release():
+    d = EmulatedDevice(EmulatorConfig(channels=1, watchdog_action="release"), now=0.0)
+    d.feed(encode_pose(0, [1500]), 0.0)
+    assert replies(d.tick(0.6)) == [WatchdogTrip("release")]
+    assert d.released and d.target_us == [None]
+
+
+def test_stop_holds_until_the_next_pose(dev):
+    dev.feed(encode_pose(1, [1500, 2000]), 0.0)
+    dev.tick(0.1)
+    assert replies(dev.feed(encode_stop(2), 0.1)) == [Ack(2)]
+    assert dev.stopped and dev.target_us == [1500, 1600]
+    dev.feed(encode_pose(3, [1500, 1700]), 0.2)
+    assert not dev.stopped and dev.target_us == [1500, 1700]
+
+
+def test_injected_corruption_and_drops(dev):
+    dev.corrupt_next = 1
+    (bad,) = FrameParser().feed(b"".join(dev.feed(encode_heartbeat(1), 0.0)))
+    assert isinstance(bad, FrameError) and bad.reason == "checksum"
+    dev.drop_next_acks = 1
+    assert dev.feed(encode_heartbeat(2), 0.0) == []
+    assert replies(dev.feed(encode_heartbeat(3), 0.0)) == [Ack(3)]
+    assert dev.counters.corrupted_sent == 1 and dev.counters.dropped_acks == 1
+
+
+# --- on a pty, through pyserial -----------------------------------------------------------------
+
+def _reader(port):
+    parser, got = FrameParser(), []
+
+    def poll():
+        got.extend(parser.feed(port.read(4096)))
+        return got
+    return poll
+
+
+@pytest.fixture
+def emu_port(emulator):
+    port = open_port(emulator.path)
+    yield emulator, port
+    port.close()
+
+
+def test_pty_reset_sends_ready(emu_port):
+    emu, port = emu_port
+    poll = _reader(port)
+    emu.reset()
+    assert wait_for(lambda: len(poll()) >= 1)
+    assert parse_device_message(poll()[0]) == Ready(2, "emulator-1.0")
+
+
+def test_pty_bad_checksum_responses(emu_port):
+    emu, port = emu_port
+    poll = _reader(port)
+    emu.corrupt_responses(2)
+    for seq in range(3):
+        port.write(encode_heartbeat(seq))
+    assert wait_for(lambda: len(poll()) >= 3)
+    got = poll()
+    assert [getattr(g, "reason", None) for g in got] == ["checksum", "checksum", None]
+    assert parse_device_message(got[2]) == Ack(2)
+
+
+def test_pty_dropped_acks(emu_port):
+    emu, port = emu_port
+    poll = _reader(port)
+    emu.drop_acks(1)
+    port.write(encode_heartbeat(1) + encode_heartbeat(2))
+    assert wait_for(lambda: len(poll()) >= 1)
+    assert wait_for(lambda: emu.device.counters.frames == 2)
+    assert [parse_device_message(f) for f in poll()] == [Ack(2)]
+
+
+def test_pty_watchdog(emu_port):
+    emu, port = emu_port
+    poll = _reader(port)
+    port.write(encode_pose(1, [1500, 1500]))
+    assert wait_for(lambda: len(poll()) >= 1)       # acked: the watchdog is armed
+    emu.deafen(1.0)
+    port.write(encode_heartbeat(2))                 # lost: the device is deaf
+    assert wait_for(lambda: len(poll()) >= 2, timeout_s=2.0)
+    assert [parse_device_message(f) for f in poll()] == [Ack(1), WatchdogTrip("hold")]
+
+
+def test_pty_unplug_and_replug_at_the_same_path(emu_port):
+    emu, port = emu_port
+    emu.unplug(seconds=0.3)
+    with pytest.raises((serial.SerialException, OSError)):
+        for _ in range(100):     # the fd is released once the emulator's select() returns
+            port.write(encode_heartbeat(1))
+            time.sleep(0.005)
+    port.close()
+    assert wait_for(lambda: emu.plugged, timeout_s=2.0)
+    again = open_port(emu.path)
+    try:
+        again.write(encode_heartbeat(9))
+        poll = _reader(again)
+        assert wait_for(lambda: len(poll()) >= 1)
+        assert parse_device_message(poll()[-1]) == Ack(9)
+    finally:
+        again.close()
+    assert emu.unplugs == 1 and emu.device.counters.boots == 2
+
+
+def test_emulator_path_is_a_real_tty():
+    with PtyEmulator(EmulatorConfig(channels=1)) as emu:
+        fd = os.open(emu.path, os.O_RDWR | os.O_NOCTTY)
+        try:
+            assert os.path.islink(emu.path) and os.isatty(fd)
+        finally:
+            os.close(fd)

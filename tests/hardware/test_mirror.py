@@ -1,0 +1,315 @@
+"""The mirror against real ports: a pty emulator, a TCP device, loop:// — and every fault.
+Nothing here may raise out of the mirror thread; everything must show up in its state."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from playground.hardware.calibration import JointCalibration, default_calibration, make_calibration
+from playground.hardware.emulator import EmulatorConfig, PtyEmulator
+from playground.hardware.errors import CalibrationError
+from playground.hardware.mirror import Mirror
+from playground.hardware.transport import open_port
+from playground.kinematics.arm import get_arm
+from playground.kinematics.errors import InvalidInput
+
+from ._helpers import MaestroSim, wait_for
+
+ARM = get_arm("planar2")
+CAL = default_calibration(ARM)
+RATE_HZ = 100.0
+SPEED_DEG_S = 400.0
+# the largest pulse change between frames: v_max·T in µs, plus one count of rounding
+MAX_JUMP_US = math.radians(SPEED_DEG_S) / RATE_HZ * CAL.us_per_rad.max() + 1
+
+
+class Recorder:
+    """Frames and events as the mirror reports them, with the time each arrived."""
+
+    def __init__(self):
+        self.frames = []
+        self.events: list[tuple[float, str]] = []
+        self.lock = threading.Lock()
+
+    def frame(self, rec):
+        with self.lock:
+            self.frames.append(rec)
+
+    def event(self, message):
+        with self.lock:
+            self.events.append((time.perf_counter(), message))
+
+    def poses(self, after: float = -math.inf):
+        with self.lock:
+            return [f for f in self.frames if f.kind == "pose" and f.t_written > after]
+
+    def when(self, text: str, nth: int = 1) -> float:
+        with self.lock:
+            times = [t for t, m in self.events if text in m]
+        return times[nth - 1] if len(times) >= nth else math.inf
+
+
+def mirror(port, rec: Recorder | None = None, **kw) -> Mirror:
+    kw.setdefault("rate_hz", RATE_HZ)
+    kw.setdefault("ramp_s", 0.1)
+    kw.setdefault("backoff_s", (0.05, 0.2))
+    if rec is not None:
+        kw.update(on_frame=rec.frame, on_event=rec.event)
+    return Mirror(ARM, port, **kw)
+
+
+TARGET = np.radians([-40.0, 70.0])
+
+
+def test_streams_ramps_in_and_arrives(emulator):
+    rec = Recorder()
+    with mirror(emulator.path, rec) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0), m.state.last_error
+        m.submit(TARGET)
+        assert m.wait_until(lambda s: s.arrived, 5.0)
+        st = m.state
+        np.testing.assert_allclose(st.q_sent_rad, TARGET)
+        assert st.pulse_us == CAL.pulses_us(TARGET)
+        assert st.nacks == 0 and st.missing_acks == 0 and st.acks >= st.poses_sent - 2
+        assert dict(st.limited_by_joint)["theta1"] > 0     # 70° at 400 °/s takes a while
+    dev = emulator.device
+    assert dev.applied[0][1] == CAL.pulses_us(CAL.home_rad)  # started where the arm was
+    assert dev.applied[-1][1] == CAL.pulses_us(TARGET)
+    assert dev.max_jump_us <= MAX_JUMP_US
+    assert wait_for(lambda: dev.stopped)                     # close() sent $S
+    periods = np.diff([f.t_written for f in rec.poses()])
+    assert np.median(periods) == pytest.approx(1 / RATE_HZ, abs=0.002)
+
+
+def test_only_the_newest_pose_is_sent():
+    with PtyEmulator(EmulatorConfig(channels=2)) as emu:
+        rec = Recorder()
+        with mirror(emu.path, rec, rate_hz=5.0, ramp_s=0.0) as m:
+            assert m.wait_until(lambda s: s.streaming, 3.0)
+            before = len(rec.poses())
+            ids = [m.submit(TARGET * k / 50) for k in range(1, 51)]   # a burst, between ticks
+            assert m.wait_until(lambda s: s.submit_id_sent == ids[-1], 2.0)
+            used = {f.submit_id for f in rec.poses()[before:]}
+        assert ids[-1] in used and len(used & set(ids)) <= 2      # never a queue
+
+
+def test_a_nonfinite_pose_is_rejected_and_never_sent(emulator):
+    rec = Recorder()
+    with mirror(emulator.path, rec) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        m.submit(TARGET)
+        assert m.wait_until(lambda s: s.arrived, 5.0)
+        n = len(emulator.device.applied)
+        m.submit([math.nan, 0.3])
+        m.submit([0.1, math.inf])
+        assert m.wait_until(lambda s: s.rejected_poses == 1 and s.poses_sent > n + 5, 2.0)
+        st = m.state
+        assert "non-finite" in st.last_error and "holding the last good pose" in st.last_error
+    good = CAL.pulses_us(TARGET)
+    assert all(p == good for _, p in emulator.device.applied[n:])
+
+
+def test_estop_sends_stop_and_holds_until_resume(emulator):
+    rec = Recorder()
+    with mirror(emulator.path, rec) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        m.submit(TARGET)
+        time.sleep(0.1)                                   # mid-move
+        assert m.estop() is True
+        t_stop = time.perf_counter()
+        assert wait_for(lambda: emulator.device.stopped)
+        held = emulator.device.applied[-1][1]
+        time.sleep(0.2)
+        assert rec.poses(after=t_stop) == [] and m.state.estopped
+        assert m.state.frames_sent > 0 and m.state.connected    # heartbeats keep going
+        m.resume()
+        assert m.wait_until(lambda s: s.arrived, 5.0)
+        first = rec.poses(after=t_stop)[0]
+    assert first.pulse_us == held                          # ramps on from the held pose
+    assert emulator.device.max_jump_us <= MAX_JUMP_US
+
+
+def test_bad_and_missing_acks_are_counted_and_streaming_goes_on(emulator):
+    with mirror(emulator.path) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        emulator.corrupt_responses(5)
+        emulator.drop_acks(4)
+        assert m.wait_until(lambda s: s.bad_frames >= 5 and s.missing_acks >= 9, 3.0)
+        sent = m.state.poses_sent
+        assert m.wait_until(lambda s: s.poses_sent > sent + 10, 1.0)
+        assert "no ack for seq" in "\n".join(m.state.events)
+        assert "corrupt reply" in "\n".join(m.state.events)
+
+
+def test_device_watchdog_trip_is_reported(emulator):
+    with mirror(emulator.path) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        emulator.deafen(0.8)
+        assert m.wait_until(lambda s: s.watchdog_trips == 1, 2.0)
+        assert "watchdog" in m.state.last_error
+        assert m.wait_until(lambda s: s.acks > 0 and s.streaming, 2.0)
+
+
+def test_unplug_mid_run_reconnects_and_ramps_from_the_last_pose(emulator):
+    rec = Recorder()
+    with mirror(emulator.path, rec) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        m.submit(TARGET)
+        time.sleep(0.15)
+        emulator.unplug(seconds=0.4)
+        assert m.wait_until(lambda s: not s.connected, 2.0)
+        m.submit(-TARGET)                                 # the target moves meanwhile
+        assert m.wait_until(lambda s: s.connects == 2 and s.streaming, 5.0)
+        assert m.wait_until(lambda s: s.arrived, 5.0)
+        st = m.state
+        assert st.disconnects >= 1
+        assert any("lost" in e for e in st.events)
+        assert any("does not exist" in e for e in st.events)    # retried while unplugged
+    t_back = rec.when("connected to", 2)
+    before = rec.poses()[: len(rec.poses()) - len(rec.poses(after=t_back))]
+    after = rec.poses(after=t_back)
+    assert after[0].pulse_us == before[-1].pulse_us       # no jump on reconnect
+    steps = np.abs(np.diff([f.pulse_us for f in after], axis=0))
+    assert steps.max() <= MAX_JUMP_US
+    np.testing.assert_allclose(after[-1].q_rad, -TARGET)
+
+
+def test_device_reset_is_detected_and_ramped(emulator):
+    rec = Recorder()
+    with mirror(emulator.path, rec) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        m.submit(TARGET)
+        time.sleep(0.1)
+        emulator.reset()
+        assert m.wait_until(lambda s: s.device_resets == 1, 2.0)
+        assert m.wait_until(lambda s: s.arrived, 5.0)
+        assert m.state.firmware == "emulator-1.0" and m.state.device_channels == 2
+    t_reset = rec.when("device reset")
+    after = rec.poses(after=t_reset)
+    before = rec.poses()[: len(rec.poses()) - len(after)]
+    assert after[0].pulse_us == before[-1].pulse_us
+
+
+def test_missing_port_is_reported_and_used_once_it_appears(tmp_path):
+    path = str(tmp_path / "ttyLATE")
+    with mirror(path) as m:
+        assert m.wait_until(lambda s: "does not exist" in (s.last_error or ""), 2.0)
+        assert m.state.running and not m.state.connected
+        with PtyEmulator(EmulatorConfig(channels=2), link_dir=str(tmp_path), name="ttyLATE"):
+            assert m.wait_until(lambda s: s.streaming, 3.0)
+
+
+def test_busy_port_is_reported_until_freed(emulator):
+    other = open_port(emulator.path)                       # someone else holds it
+    with mirror(emulator.path) as m:
+        assert m.wait_until(lambda s: "busy" in (s.last_error or ""), 2.0)
+        other.close()
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+
+
+def test_socket_device_and_a_dropped_connection(tcp_device):
+    with mirror(tcp_device.url) as m:
+        assert m.wait_until(lambda s: s.streaming and s.acks > 5, 3.0), m.state.last_error
+        tcp_device.drop()
+        assert m.wait_until(lambda s: s.disconnects >= 1, 2.0)
+        assert m.wait_until(lambda s: s.connects == 2 and s.streaming, 3.0)
+        assert tcp_device.connections == 2
+
+
+def test_loopback_echo_is_recognised():
+    with mirror("loop://", require_handshake=False) as m:
+        assert m.wait_until(lambda s: s.echoes > 5 and s.missing_acks > 0, 2.0)
+        assert "echoes our own frames" in "\n".join(m.state.events)
+
+
+def test_a_silent_port_gets_no_poses():
+    with mirror("loop://", handshake_timeout_s=0.2) as m:   # loop:// only echoes
+        assert m.wait_until(lambda s: "no $READY or ack" in (s.last_error or ""), 2.0)
+        assert m.state.poses_sent == 0 and m.state.frames_sent > 0
+
+
+def test_channel_count_mismatch_stops_poses():
+    with PtyEmulator(EmulatorConfig(channels=3)) as emu, mirror(emu.path) as m:
+        assert m.wait_until(lambda s: s.nacks > 3, 3.0)        # 2 pulses for 3 channels
+        assert dict(m.state.nack_reasons) == {"format": m.state.nacks}
+        emu.reset()                                           # now we learn its size
+        assert m.wait_until(lambda s: "has 3 channels" in (s.last_error or ""), 2.0)
+        sent = m.state.poses_sent
+        time.sleep(0.1)
+        assert m.state.poses_sent == sent and m.state.frames_sent > 0
+
+
+def test_maestro_mirror_reads_positions_sets_limits_and_streams():
+    sim = MaestroSim(channels=6, start_qus=4 * 1600)
+    joints = [JointCalibration("theta1", 3, home_deg=30.0),
+              JointCalibration("theta2", 5, home_deg=45.0)]
+    cal = make_calibration(ARM, joints)
+    with PtyEmulator(device=sim) as emu:
+        rec = Recorder()
+        with mirror(emu.path, rec, device="maestro", calibration=cal) as m:
+            assert m.wait_until(lambda s: s.streaming, 3.0), m.state.last_error
+            m.submit(TARGET)
+            assert m.wait_until(lambda s: s.arrived, 5.0)
+            assert m.state.acks > 0 and m.state.device_errors == 0
+        with emu.lock():
+            assert sim.speed[3] == sim.speed[5] == 177           # 400 °/s, see test_maestro
+            assert sim.accel[3] == sim.accel[5] == 142
+            assert {ch for ch, _ in sim.set_targets} == {3, 5}
+            assert sim.targets[3] == 4 * CAL.pulses_us(TARGET)[0]
+            first = sim.set_targets[0]
+    assert rec.when("Maestro reports its servo positions") < math.inf
+    assert first == (3, 4 * 1600)                # ramped in from where the servo was
+
+
+def test_a_broken_callback_does_not_stop_the_mirror(emulator):
+    def explode(_):
+        raise RuntimeError("boom")
+
+    with mirror(emulator.path, on_event=explode, on_frame=explode) as m:
+        assert m.wait_until(lambda s: s.streaming and s.poses_sent > 10, 3.0)
+        assert m.state.running
+
+
+def test_bad_arguments_are_refused_up_front():
+    with pytest.raises(InvalidInput, match="1…100 Hz"):
+        Mirror(ARM, "loop://", rate_hz=150)
+    with pytest.raises(InvalidInput, match="firmware, maestro"):
+        Mirror(ARM, "loop://", device="arduino")
+    sparse = make_calibration(ARM, [JointCalibration("theta1", 0), JointCalibration("theta2", 2)])
+    with pytest.raises(CalibrationError, match="channels 0…1"):
+        Mirror(ARM, "loop://", calibration=sparse)
+    m = Mirror(ARM, "loop://")
+    with pytest.raises(InvalidInput, match="2 joints"):
+        m.submit([0.1, 0.2, 0.3])
+
+
+def test_switch_interval_is_lowered_while_running_and_restored():
+    import sys
+
+    before = sys.getswitchinterval()
+    with mirror("loop://", switch_interval_s=0.001):
+        assert sys.getswitchinterval() == pytest.approx(min(before, 0.001))
+    assert sys.getswitchinterval() == before
+    with pytest.raises(InvalidInput, match="firmware protocol"):
+        Mirror(ARM, "emulator", device="maestro")
+
+
+def test_realtime_is_granted_or_refused_politely(emulator):
+    with mirror(emulator.path, realtime=True) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        events = "\n".join(m.state.events)
+    assert "SCHED_FIFO" in events or "realtime scheduling refused" in events
+
+
+def test_maestro_mode_on_a_loopback_sends_no_targets():
+    rec = Recorder()
+    with mirror("loop://", rec, device="maestro") as m:
+        assert m.wait_until(lambda s: "echoes our own bytes" in "\n".join(s.events), 2.0)
+        time.sleep(0.2)
+        assert m.state.poses_sent == 0 and not m.state.streaming
+    assert all(f.data == bytes([0xA1]) for f in rec.frames if f.kind == "heartbeat")
