@@ -196,7 +196,8 @@ def cmd_serve(args) -> int:
     from .app.server import serve
 
     return serve(host=args.host, port=args.port, arm_name=args.arm, urdf=args.urdf,
-                 tip_link=args.tip)
+                 tip_link=args.tip, mirror=args.mirror, calibration=args.calibration,
+                 mirror_device=args.device)
 
 
 def cmd_export_urdf(args) -> int:
@@ -238,6 +239,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arm", default="planar2", help=f"initial arm: {', '.join(PRESETS)}")
     p.add_argument("--urdf", metavar="FILE", help="also offer (and start with) this URDF's arm")
     p.add_argument("--tip", metavar="LINK", help="the URDF link the tool sits on")
+    p.add_argument("--mirror", metavar="URL",
+                   help="drive servos with the solved poses: a pyserial URL (/dev/ttyUSB0, "
+                        "COM3, socket://host:port) or 'emulator'")
+    p.add_argument("--calibration", metavar="FILE", help="mirror calibration (TOML)")
+    p.add_argument("--device", choices=("firmware", "maestro"), default="firmware",
+                   help="what is on the mirror port (default: the project firmware)")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("export-urdf", help="write an arm preset as a URDF")

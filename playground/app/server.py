@@ -84,7 +84,9 @@ class Playground:
     """The viser server, the worker and the sessions, wired together."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
-                 urdf: str | None = None, tip_link: str | None = None):
+                 urdf: str | None = None, tip_link: str | None = None,
+                 mirror: str | None = None, calibration: str | None = None,
+                 mirror_device: str = "firmware"):
         self.urdf_paths: dict[str, Path] = {}
         if urdf is not None:
             from ..robots import arm_from_urdf
@@ -96,6 +98,16 @@ class Playground:
             arm_name = arm.name
         get_arm(arm_name)  # fail early, with the list of known arms
         self.arm_name = arm_name
+        self.mirror_hub = None
+        if mirror is not None:
+            from ..hardware.calibration import load_calibration
+            from ..hardware.mirror import Mirror
+            from .mirror_panel import MirrorHub
+
+            arm = get_arm(arm_name)
+            cal, safety = load_calibration(calibration, arm) if calibration else (None, {})
+            self.mirror_hub = MirrorHub(Mirror(arm, mirror, device=mirror_device,
+                                               calibration=cal, **safety).start())
         self.server = LocalOnlyViserServer(host=host, port=port, verbose=False)
         self.server.gui.configure_theme(show_share_button=False, control_width="large",
                                         titlebar_content=None)
@@ -111,7 +123,10 @@ class Playground:
         return self.server.get_port()
 
     def _connect(self, client: viser.ClientHandle) -> None:
-        session = Session(client, self.arm_name, self.worker.notify, self.urdf_paths)
+        session = Session(client, self.arm_name, self.worker.notify, self.urdf_paths,
+                          self.mirror_hub)
+        if self.mirror_hub is not None:
+            self.mirror_hub.attach(session)
         with self._lock:
             self.sessions[client.client_id] = session
         self.worker.notify(session)
@@ -121,8 +136,12 @@ class Playground:
             session = self.sessions.pop(client.client_id, None)
         if session is not None:
             self.worker.forget(session)
+            if self.mirror_hub is not None:
+                self.mirror_hub.detach(session)
 
     def stop(self) -> None:
+        if self.mirror_hub is not None:
+            self.mirror_hub.close()  # sends stop to the device first
         self.worker.stop()
         self.server.stop()
 
@@ -137,13 +156,18 @@ def is_loopback(host: str) -> bool:
 
 
 def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
-          urdf: str | None = None, tip_link: str | None = None) -> int:
+          urdf: str | None = None, tip_link: str | None = None, mirror: str | None = None,
+          calibration: str | None = None, mirror_device: str = "firmware") -> int:
     """Run the playground until Ctrl-C."""
     if not is_loopback(host):
         print(f"ik-playground: WARNING: binding {host}: anyone who can reach port {port} can "
               f"steer the arm (and, with a hardware mirror, the servos). There is no login.",
               file=sys.stderr)
-    app = Playground(host, port, arm_name, urdf, tip_link)
+    app = Playground(host, port, arm_name, urdf, tip_link, mirror, calibration, mirror_device)
+    if mirror is not None:
+        print(f"ik-playground: mirroring {app.arm_name} to {mirror} ({mirror_device}); the "
+              f"first tab drives it, E-STOP is on the Hardware tab, Ctrl-C stops the servos",
+              flush=True)
     shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
     print(f"ik-playground: open http://{shown}:{app.port}/ in a browser (Ctrl-C stops)",
           flush=True)

@@ -77,11 +77,12 @@ class Settings:
     compare: bool = False       # pinv vs DLS ghosts
     map_metric: str = "off"     # workspace heat map
     recording: bool = False
+    mirror_tick: int = 0        # bumped by the mirror monitor: redraw the hardware panel
 
 # Settings that only change what is drawn: changing them never re-solves.
 VIEW_ONLY = dict(self_motion_rad=0.0, show_ghosts=True, show_ellipse=True, rejected="", tick=0,
                  lesson="", lesson_seq=0, replay=False, replay_k=0, compare=False,
-                 map_metric="off", recording=False)
+                 map_metric="off", recording=False, mirror_tick=0)
 
 
 def home_settings(arm: Arm, **changes) -> Settings:
@@ -98,8 +99,11 @@ class Session:
     """The state and the views of one connected browser tab."""
 
     def __init__(self, client: viser.ClientHandle, arm_name: str,
-                 notify: Callable[[Session], None], urdf_paths: dict | None = None):
+                 notify: Callable[[Session], None], urdf_paths: dict | None = None,
+                 mirror_hub=None):
         self.client = client
+        self.mirror_hub = mirror_hub
+        self.mirror_panel = None
         self.urdf_paths = dict(urdf_paths or {})
         self.urdf_view = None
         self._notify = notify
@@ -115,6 +119,7 @@ class Session:
         self.listeners: list[Callable[[Session, IKResult], None]] = []
         self._reset_seen = 0
         self._lesson_seen = 0
+        self._last_settings: Settings | None = None
         self._base: IKResult | None = None   # the last solve, before any self-motion swing
         self._last_key: Settings | None = None
         self._t0 = time.perf_counter()
@@ -122,6 +127,10 @@ class Session:
         self._plot_sent = -1.0
         self._build_gui()
         self.extras = Extras(self, self.tabs)
+        if mirror_hub is not None:
+            from .mirror_panel import MirrorPanel
+
+            self.mirror_panel = MirrorPanel(self, mirror_hub, self.tabs)
         self._build_scene(arm)
 
     # --- requests (called from viser's callback threads) ----------------------------------
@@ -314,6 +323,8 @@ class Session:
             self.request(obstacle_m=tuple(float(v) for v in t.position), rejected="")
 
         self.extras.on_arm(arm)
+        if self.mirror_panel is not None:
+            self.mirror_panel.on_arm(arm)
         self.client.camera.position = (0.15 * r, -1.15 * r, 1.25 * r) if planar \
             else (1.8 * r, -1.8 * r, 1.4 * r)
         self.client.camera.look_at = (0.0, 0.0, 0.0) if planar else (0.0, 0.0, 0.3 * r)
@@ -325,6 +336,15 @@ class Session:
         """Solve the newest settings and push scene + readouts (worker thread only)."""
         s, version = self.snapshot()
         if version == self.solved_version:
+            return
+        if self._last_settings is not None and \
+                replace(s, mirror_tick=0) == replace(self._last_settings, mirror_tick=0):
+            # Only the mirror's state moved on: redraw its panel, nothing else.
+            if self.mirror_panel is not None:
+                with self.client.atomic():
+                    self.mirror_panel.push()
+                self.client.flush()
+            self.solved_version = version
             return
         arm_changed = self.arm is None or s.arm != self.arm.name
         if s.lesson_seq != self._lesson_seen:
@@ -360,8 +380,12 @@ class Session:
         with self.client.atomic():
             self._push(arm, s, result, m, readout)
             self.extras.after_solve(arm, s, result, q_prev, new_solve)
+            if self.mirror_panel is not None:
+                self.mirror_hub.submit(self, result)
+                self.mirror_panel.push()
         # Send now: viser otherwise holds a window's messages for up to 1/60 s.
         self.client.flush()
+        self._last_settings = s
         self.q = result.q.copy()
         self.last_result, self.last_readout = result, readout
         self.solved_version = version
@@ -464,6 +488,12 @@ class Session:
                 handle._impl.wxyz = np.array([1.0, 0.0, 0.0, 0.0])
                 handle.position = position
                 handle.wxyz = wxyz or (1.0, 0.0, 0.0, 0.0)
+
+    def request_mirror_refresh(self) -> None:
+        """Called by the mirror monitor: redraw the hardware panel (via the worker)."""
+        with self._lock:
+            tick = self.settings.mirror_tick + 1
+        self.request(mirror_tick=tick)
 
     def _bump_tick(self) -> None:
         with self._lock:

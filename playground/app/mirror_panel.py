@@ -1,0 +1,166 @@
+"""The hardware mirror in the playground: who drives the servos, and what was actually sent.
+
+One :class:`~playground.hardware.mirror.Mirror` per server (``serve --mirror URL``). Exactly
+one session holds it — the first tab on the mirror's arm, or whoever presses *take control* —
+and only that session's solved poses are submitted. The mirror's own thread does all safety
+(reject non-finite, clamp, speed and acceleration limits, ramp after connect, integer µs) and
+sends at its fixed rate; this module never writes to the port. A monitor thread asks the
+holding session to redraw its panel and the ghost of the pose actually sent, through the
+worker like every other update.
+"""
+
+from __future__ import annotations
+
+import html
+import threading
+from typing import TYPE_CHECKING
+
+import numpy as np
+import viser
+
+from ..kinematics.numeric import IKResult
+from . import scene as sc
+
+if TYPE_CHECKING:
+    from ..hardware.mirror import Mirror
+    from .session import Session
+
+MONITOR_PERIOD_S = 0.1
+
+
+class MirrorHub:
+    """The server's mirror and which session holds it."""
+
+    def __init__(self, mirror: Mirror):
+        self.mirror = mirror
+        self.holder: Session | None = None
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._sessions: list[Session] = []
+        self._thread = threading.Thread(target=self._monitor, name="mirror-monitor",
+                                        daemon=True)
+        self._thread.start()
+
+    def attach(self, session: Session) -> None:
+        with self._lock:
+            self._sessions.append(session)
+            if self.holder is None and session.settings.arm == self.mirror.arm.name:
+                self.holder = session
+
+    def detach(self, session: Session) -> None:
+        with self._lock:
+            if session in self._sessions:
+                self._sessions.remove(session)
+            if self.holder is session:
+                self.holder = None  # nobody drives until someone takes control
+
+    def take(self, session: Session) -> None:
+        with self._lock:
+            self.holder = session
+
+    def holds(self, session: Session) -> bool:
+        return self.holder is session
+
+    def submit(self, session: Session, result: IKResult) -> None:
+        """Send the holder's solved pose (the mirror filters it; never a queue)."""
+        if self.holder is session and session.arm is not None and \
+                session.arm.name == self.mirror.arm.name and np.all(np.isfinite(result.q)):
+            self.mirror.submit(result.q)
+
+    def _monitor(self) -> None:
+        """Refresh the holder's panel at 10 Hz, everyone else's at 1 Hz."""
+        tick = 0
+        while not self._stop.wait(MONITOR_PERIOD_S):
+            tick += 1
+            with self._lock:
+                sessions = list(self._sessions)
+                holder = self.holder
+            for s in sessions:
+                if s is holder or tick % 10 == 0:
+                    s.request_mirror_refresh()
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self.mirror.close()
+
+
+class MirrorPanel:
+    """The *Hardware* tab of one session: state, take control, e-stop, the sent-pose ghost."""
+
+    def __init__(self, session: Session, hub: MirrorHub, tabs):
+        self.s, self.hub = session, hub
+        gui = session.client.gui
+        with tabs.add_tab("Hardware"):
+            self.status = gui.add_html("<i>mirror starting…</i>")
+            self.take_btn = gui.add_button("take control")
+            self.estop_btn = gui.add_button("E-STOP", color="red")
+            self.resume_btn = gui.add_button("resume")
+        self.ghost: sc.ArmVisual | None = None
+
+        @self.take_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            hub.take(session)
+            session.request_mirror_refresh()
+
+        @self.estop_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            hub.mirror.estop(wait_s=0.0)
+            session.request_mirror_refresh()
+
+        @self.resume_btn.on_click
+        def _(event: viser.GuiEvent) -> None:
+            if hub.holds(session):
+                hub.mirror.resume()
+            session.request_mirror_refresh()
+
+    def on_arm(self, arm) -> None:
+        if self.ghost is not None:
+            self.ghost.remove()
+        self.ghost = None
+        if arm.name == self.hub.mirror.arm.name:
+            self.ghost = sc.ArmVisual(self.s.client.scene, arm, "/sent", opacity=0.35,
+                                      color=sc.SENT_COLOR)
+
+    def push(self) -> None:
+        st = self.hub.mirror.state
+        mine = self.hub.holds(self.s)
+        if self.ghost is not None:
+            show = st.q_sent_rad is not None
+            self.ghost.set_visible(show)
+            if show:
+                self.ghost.update(np.array(st.q_sent_rad))
+        self.status.content = status_html(st, mine, self.hub.mirror.arm.name,
+                                          self.s.arm.name if self.s.arm else "")
+
+
+def status_html(st, mine: bool, mirror_arm: str, session_arm: str) -> str:
+    """The mirror's state as a small table (ids ``mirror-…`` for tests)."""
+    if st.estopped:
+        state, color = "E-STOPPED (holding)", "#991b1b"
+    elif st.streaming:
+        state, color = "streaming", "#166534"
+    elif st.connected:
+        state, color = "connected, waiting for the device", "#92400e"
+    else:
+        state, color = "disconnected (retrying)", "#991b1b"
+    sent = ("—" if st.q_sent_rad is None
+            else "(" + ", ".join(f"{np.degrees(v):.1f}" for v in st.q_sent_rad) + ")°")
+    us = "—" if st.pulse_us is None else "(" + ", ".join(str(v) for v in st.pulse_us) + ") µs"
+    who = ("this tab drives the servos" if mine else
+           "another tab drives the servos (press take control)")
+    if session_arm != mirror_arm:
+        who = f"the mirror is wired for {mirror_arm}; switch the arm to drive it"
+    rows = [
+        ("state", state), ("port", f"{st.port} ({st.device})"), ("control", who),
+        ("sent", sent), ("pulses", us),
+        ("acks / nacks", f"{st.acks} / {st.nacks}, missing {st.missing_acks}"),
+        ("limited joints", ", ".join(st.limited_joints) or "none"),
+        ("last error", st.last_error or "none"),
+    ]
+    cells = "".join(f'<tr><td style="color:#555;padding-right:8px">{html.escape(k)}</td>'
+                    f'<td id="mirror-{k.split()[0]}">{html.escape(v)}</td></tr>'
+                    for k, v in rows)
+    return (f'<div id="mirror" style="font-size:0.85em"><div style="color:{color};'
+            f'font-weight:600" id="mirror-state-line">{html.escape(state)}</div>'
+            f"<table>{cells}</table></div>")
