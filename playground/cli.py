@@ -278,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-iter", type=int, help="iteration cap (default 100)")
     p.add_argument("--max-step", type=float, metavar="RAD",
                    help="cap on each joint's step per iteration [rad] (default 0.5; 0: none)")
-    p.add_argument("--restarts", type=int, help="restarts from nearest seed poses (default 4)")
+    p.add_argument("--restarts", type=int, help="restarts from nearest seed poses (default 8)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_solve)
 

@@ -291,9 +291,10 @@ class Extras:
         hist = result.history or ()
         if new_solve:
             top = max(len(hist) - 1, 1)
+            k = max(len(hist) - 1, 0)
             self.replay_sl.max = top
-            self.replay_sl.value = len(hist) - 1 if hist else 0
-            k = len(hist) - 1
+            self.replay_sl.value = k
+            self.s.note(replay_k=k)
         else:
             k = st.replay_k
         show = st.replay and len(hist) > 0

@@ -120,6 +120,7 @@ class Session:
         self._reset_seen = 0
         self._lesson_seen = 0
         self._last_settings: Settings | None = None
+        self._noted: dict = {}
         self._base: IKResult | None = None   # the last solve, before any self-motion swing
         self._last_key: Settings | None = None
         self._t0 = time.perf_counter()
@@ -141,6 +142,14 @@ class Session:
             self.settings = replace(self.settings, **changes)
             self.version += 1
         self._notify(self)
+
+    def note(self, **changes) -> None:
+        """Worker side: record a value the worker itself put into a control (e.g. the replay
+        scrubber jumping to the newest iterate), without asking for another update. Keeps
+        the settings equal to what the controls show, so the user's next move registers."""
+        with self._lock:
+            self.settings = replace(self.settings, **changes)
+        self._noted.update(changes)
 
     def snapshot(self) -> tuple[Settings, int]:
         with self._lock:
@@ -385,7 +394,8 @@ class Session:
                 self.mirror_panel.push()
         # Send now: viser otherwise holds a window's messages for up to 1/60 s.
         self.client.flush()
-        self._last_settings = s
+        self._last_settings = replace(s, **self._noted)
+        self._noted = {}
         self.q = result.q.copy()
         self.last_result, self.last_readout = result, readout
         self.solved_version = version

@@ -302,6 +302,12 @@ def _step_batch(arm: Arm, J, e, q, opts: SolverOptions, err, objective):
     silently eating part of the step). Returns ``(Δq, λ², σ_min)``.
     """
     m, n = J.shape[-2:]
+    if m == 2 and objective is None:  # planar arms: a closed form beats a batched SVD
+        u, s = _left_singular_2(J)
+        s_min = s[..., -1]
+        lam2 = _lam2(opts, s_min, np.abs(np.einsum("...i,...i->...", u[..., :, -1], e)))
+        step = _step_from_left(J, u, s, e, lam2)
+        return _finish_step_batch(arm, J, e, q, opts, step, lam2, s_min, _two_row_step)
     u, s, vt = np.linalg.svd(J, full_matrices=False)
     tol = rank_tolerance(s[..., :1], (m, n))
     s_min = s[..., -1]
@@ -310,20 +316,63 @@ def _step_batch(arm: Arm, J, e, q, opts: SolverOptions, err, objective):
     if objective is not None and n > m:
         z = objective.gain * objective.gradient(arm, q)
         step = step + np.einsum("...ij,...j->...i", _projector_from_svd(s, vt, tol, n), z)
+    return _finish_step_batch(arm, J, e, q, opts, step, lam2, s_min, _svd_step_lam)
+
+
+def _svd_step_lam(J, e, lam2):
+    u, s, vt = np.linalg.svd(J, full_matrices=False)
+    return _step_from_svd(u, s, vt, rank_tolerance(s[..., :1], J.shape[-2:]), e, lam2)
+
+
+def _two_row_step(J, e, lam2):
+    u, s = _left_singular_2(J)
+    return _step_from_left(J, u, s, e, lam2)
+
+
+def _finish_step_batch(arm, J, e, q, opts, step, lam2, s_min, resolve):
+    """Joint limits (re-solve without the blocked joints) and the step cap, batched."""
     blocked = (((q <= arm.lower_rad + 1e-12) & (step < 0))
                | ((q >= arm.upper_rad - 1e-12) & (step > 0))) & ~_full_turn(arm)
     if np.any(blocked):
         rows = np.any(blocked, axis=-1)
         Jb = J[rows] * ~blocked[rows][..., None, :]
-        u2, s2, vt2 = np.linalg.svd(Jb, full_matrices=False)
-        tol2 = rank_tolerance(s2[..., :1], (m, n))
-        sub = _step_from_svd(u2, s2, vt2, tol2, e[rows], lam2[rows])
+        sub = resolve(Jb, e[rows], lam2[rows])
         step = step.copy()
         step[rows] = np.where(blocked[rows], 0.0, sub)
     if opts.max_step_rad is not None:
         peak = np.max(np.abs(step), axis=-1, keepdims=True)
         step = step * np.minimum(1.0, opts.max_step_rad / np.maximum(peak, 1e-300))
     return step, lam2, s_min
+
+
+def _left_singular_2(J):
+    """Left singular vectors and values of 2-row Jacobians (B, 2, n), in closed form.
+
+    ``J Jᵀ = [[a, b], [b, c]]`` has eigenvalues ``(a + c)/2 ± √(((a − c)/2)² + b²)`` = σ²,
+    with eigenvectors at the angle ``½·atan2(2b, a − c)``. Returns ``(U (B, 2, 2), σ (B, 2))``,
+    σ descending.
+    """
+    a = np.einsum("...j,...j->...", J[..., 0, :], J[..., 0, :])
+    b = np.einsum("...j,...j->...", J[..., 0, :], J[..., 1, :])
+    c = np.einsum("...j,...j->...", J[..., 1, :], J[..., 1, :])
+    mean, half = 0.5 * (a + c), 0.5 * (a - c)
+    d = np.hypot(half, b)
+    s = np.sqrt(np.maximum(np.stack([mean + d, mean - d], axis=-1), 0.0))
+    t = 0.5 * np.arctan2(b, half)
+    ct, st = np.cos(t), np.sin(t)
+    u = np.stack([np.stack([ct, -st], axis=-1), np.stack([st, ct], axis=-1)], axis=-2)
+    return u, s
+
+
+def _step_from_left(J, u, s, e, lam2):
+    """``Jᵀ U diag(1/(σ² + λ²)) Uᵀ e`` (= V diag(σ/(σ² + λ²)) Uᵀ e), round-off σ dropped."""
+    lam2 = np.asarray(lam2)[..., None]
+    tol = rank_tolerance(s[..., :1], J.shape[-2:])
+    keep = (s > tol) | (lam2 > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(keep, 1.0 / np.where(keep, s * s + lam2, 1.0), 0.0)
+    w = np.einsum("...ji,...j->...i", u, e) * inv
+    return np.einsum("...ji,...j->...i", J, np.einsum("...ij,...j->...i", u, w))
 
 
 def _lam2_one(opts: SolverOptions, s_min: float, e_weak: float) -> float:

@@ -37,9 +37,9 @@ BRANCH_CHOICES = ("nearest", "up", "down", "all")
 
 def default_options(solver: str = DEFAULT_SOLVER, **changes) -> SolverOptions:
     """The playground's tuned options: the textbook iteration plus a 0.5 rad step cap (a trust
-    region against wild Newton steps) and 4 nearest-seed restarts for cold starts.
+    region against wild Newton steps) and 8 nearest-seed restarts for cold starts.
     ``SolverOptions()`` itself is the plain textbook method (no cap, no restarts)."""
-    return replace(SolverOptions(solver=solver, max_step_rad=0.5, restarts=4), **changes)
+    return replace(SolverOptions(solver=solver, max_step_rad=0.5, restarts=8), **changes)
 
 
 def solve(arm: Arm, position, rotation=None, *, solver: str = DEFAULT_SOLVER, q0=None,

@@ -1,0 +1,137 @@
+"""The teaching panels: lessons, solver replay, pinv-vs-DLS, the workspace map, recordings."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from playground.app.extras import compare_step
+from playground.app.scene import frame_names, local_rotations_wxyz
+from playground.kinematics.arm import get_arm
+from playground.lessons import load_lessons, render
+from playground.recording import read_targets_csv_text
+
+from .test_server import drag_and_wait, set_and_wait
+from .wsclient import FakeBrowser, number, numbers
+
+PLANAR2 = get_arm("planar2")
+
+
+# These read the client's state directly: call them inside ``b.wait_for`` predicates (which run
+# on the client's loop thread), or through ``b._call`` from the test thread.
+
+def html_with(b: FakeBrowser, marker: str) -> str:
+    """The latest content of the GUI html element containing ``marker``."""
+    htmls = [str(el.props.get("content", "")) for el in b.c.gui.values()
+             if el.type == "GuiHtmlMessage" and not el.removed]
+    return next((h for h in reversed(htmls) if marker in h), "")
+
+
+def markdown_text(b: FakeBrowser) -> list[str]:
+    return [str(el.props.get("_markdown", el.props.get("markdown", "")))
+            for el in b.c.gui.values() if el.type == "GuiMarkdownMessage"]
+
+
+def node_wxyz(b: FakeBrowser, name: str) -> np.ndarray:
+    return np.array(b.c.node(name).wxyz)
+
+
+def same_rotation(wxyz_a, wxyz_b, atol: float) -> bool:
+    a, c = np.asarray(wxyz_a, float), np.asarray(wxyz_b, float)
+    return bool(min(np.abs(a - c).max(), np.abs(a + c).max()) <= atol)  # q and −q agree
+
+
+def test_opening_a_lesson_sets_up_the_arm_and_shows_live_figures(playground, browser):
+    b = browser()
+    b.wait_readout()
+    lesson = load_lessons("en")[3]                      # singularities: (30°, 2°), pinv
+    b.set_value("lesson", lesson.title)
+    m = b.readout_mark()
+    b.click("open lesson")
+    target = lesson.setup.target_m
+    r = b.wait_readout(lambda r: np.allclose(numbers(r["ro-target"]), target, atol=5e-5),
+                       since=m, what="the lesson's target")
+    assert b.element("solver").value == "pseudoinverse"
+    body = render(lesson)
+    b.wait_for(lambda: any(body[:200] in t for t in markdown_text(b)), 3.0,
+               "the lesson text with its figures")
+    assert any("0.002750" in t for t in b._call(lambda: markdown_text(b)))   # σ2 at θ2 = 2°, from the library
+    assert r["ro-status"] == "converged"
+
+
+def test_replay_shows_exactly_the_solvers_iterates(playground, browser):
+    b = browser()
+    b.wait_readout()
+    set_and_wait(b, "solver", "pseudoinverse")
+    b.set_value("replay iterates", True)
+    drag_and_wait(b, (0.10, 0.30, 0.0))
+    session = next(iter(playground.sessions.values()))
+    hist = session.last_result.history
+    assert hist and len(hist) >= 3
+    names = frame_names(PLANAR2, "/replay")
+    for k in (0, len(hist) // 2, len(hist) - 1):
+        b.set_value("iterate", k)
+        want = local_rotations_wxyz(PLANAR2, hist[k].q)
+        # float32 on the wire: quaternion components to ~1e-7.
+        b.wait_for(lambda: all(same_rotation(node_wxyz(b, n), w, 1e-6)
+                               for n, w in zip(names[:-1], want)), 3.0, f"iterate {k}")
+        text = b._call(lambda: html_with(b, 'id="replay"'))
+        assert f'id="replay-k">{k}<' in text
+        err_mm = number(text.split("id='replay-error'>")[1])
+        assert abs(err_mm - hist[k].error_m * 1000) <= 5e-4 * max(1.0, err_mm)  # 4 digits
+
+
+def test_pinv_against_dls_shows_the_article_trade_off(playground, browser):
+    b = browser()
+    b.wait_readout()
+    set_and_wait(b, "solver", "DLS (fixed λ)")
+    b.set_value("λ", 0.01)
+    # Near the stretched pose, then one more millimeter outward along x.
+    start = drag_and_wait(b, (0.3499, 0.0, 0.0))
+    session = next(iter(playground.sessions.values()))
+    q_prev = session.q.copy()
+    b.set_value("pinv vs DLS", True)
+    target = (0.3495, 0.001, 0.0)
+    drag_and_wait(b, target)
+    c = compare_step(PLANAR2, q_prev, np.array(target[:2]), 0.01)
+    text = b.wait_for(lambda: html_with(b, 'id="compare"') or None, 3.0, "the comparison")
+    pinv_speed = numbers(text.split("id='cmp-pinv'>")[1].split("</span>")[0])[1]
+    dls_speed = numbers(text.split("id='cmp-dls'>")[1].split("</span>")[0])[1]
+    assert abs(pinv_speed - c.pinv_speed_deg_s) <= 0.5 + 1e-6 * c.pinv_speed_deg_s
+    assert abs(dls_speed - c.dls_speed_deg_s) <= 0.5
+    assert c.pinv_speed_deg_s > c.dls_speed_deg_s   # damping buys joint speed
+    assert start["ro-status"] == "converged"
+
+
+def test_the_workspace_map_is_drawn_with_its_legend(playground, browser):
+    b = browser()
+    b.wait_readout()
+    b.set_value("map", "manipulability")
+    b.wait_for(lambda: "/workspace_map" in b.c.nodes, 5.0, "the map image")
+    legend = b.wait_for(lambda: html_with(b, 'id="map-legend"') or None, 3.0, "the legend")
+    lo = number(legend.split('id="map-min">')[1])
+    hi = number(legend.split('id="map-max">')[1])
+    # w = L1·L2·|sin θ2| ranges over [0, L1·L2] = [0, 0.03] on the reachable annulus.
+    assert 0.0 <= lo < 1e-3 and abs(hi - 0.03) < 1e-3
+    assert "0.050, 0.350" in b._call(lambda: html_with(b, "det J = 0"))
+
+
+def test_a_recording_round_trips_to_the_mirror_targets_file(playground, browser):
+    b = browser()
+    b.wait_readout()
+    b.click("start recording")
+    targets = [(0.20, 0.10, 0.0), (0.22, 0.12, 0.0), (0.24, 0.14, 0.0)]
+    for t in targets:
+        drag_and_wait(b, t)
+    b.click("stop recording")                         # the same button, relabelled
+    session = next(iter(playground.sessions.values()))
+    b.wait_for(lambda: not session.settings.recording, 3.0, "the recording to stop")
+    rec = session.extras.recording
+    assert len(rec) >= len(targets)
+    rows = read_targets_csv_text(rec.targets_csv_text())
+    for t in targets:
+        assert any(np.allclose(row, t[:2], atol=1e-12) for row in rows), (t, rows)
+    time.sleep(0.1)
+    count = b._call(lambda: html_with(b, "rec-count"))
+    assert number(count.split("rec-count'>")[1]) == len(rec)
