@@ -56,7 +56,8 @@ def test_opening_a_lesson_sets_up_the_arm_and_shows_live_figures(playground, bro
     body = render(lesson)
     b.wait_for(lambda: any(body[:200] in t for t in markdown_text(b)), 3.0,
                "the lesson text with its figures")
-    assert any("0.002750" in t for t in b._call(lambda: markdown_text(b)))   # σ2 at θ2 = 2°, from the library
+    # σ2 at θ2 = 2°, computed by the library when the lesson opened.
+    assert any("0.002750" in t for t in b._call(lambda: markdown_text(b)))
     assert r["ro-status"] == "converged"
 
 
@@ -74,8 +75,9 @@ def test_replay_shows_exactly_the_solvers_iterates(playground, browser):
         b.set_value("iterate", k)
         want = local_rotations_wxyz(PLANAR2, hist[k].q)
         # float32 on the wire: quaternion components to ~1e-7.
-        b.wait_for(lambda: all(same_rotation(node_wxyz(b, n), w, 1e-6)
-                               for n, w in zip(names[:-1], want)), 3.0, f"iterate {k}")
+        b.wait_for(lambda want=want: all(same_rotation(node_wxyz(b, n), w, 1e-6)
+                                         for n, w in zip(names[:-1], want)), 3.0,
+                   f"iterate {k}")
         text = b._call(lambda: html_with(b, 'id="replay"'))
         assert f'id="replay-k">{k}<' in text
         err_mm = number(text.split("id='replay-error'>")[1])
