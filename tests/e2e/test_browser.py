@@ -133,3 +133,37 @@ def test_playground_renders_in_headless_chromium(app, page):
     assert found["arm"], (f"no arm in the render: {found['blue']} blue, {found['orange']} orange "
                           f"pixels; see {ARTIFACT}")
     assert not errors, errors
+
+
+def test_a_lesson_walked_end_to_end(app, page):
+    """Open the singularities lesson from the Lesson tab as a person would, check that its
+    live figure and the readouts agree with the library, move a step on, save screenshots."""
+    from playground.kinematics.metrics import metrics
+    from playground.lessons import lesson_figures, load_lessons
+
+    lesson = next(ls for ls in load_lessons("en") if ls.slug == "04-singularities")
+    figures = lesson_figures(lesson)
+    page.goto(f"http://127.0.0.1:{app.port}/")
+    page.wait_for_selector("#ro-status")
+    page.get_by_text("Lesson", exact=True).first.click()
+    page.get_by_role("button", name="open lesson").click()      # the first lesson
+    page.wait_for_function("document.body.innerText.includes('Two answers for one point')")
+    shots = ROOT / "artifacts"
+    shots.mkdir(exist_ok=True)
+    page.screenshot(path=str(shots / "e2e-lesson-1.png"))
+    # Pick lesson 4 from the dropdown (a Mantine select: click it, then the option).
+    page.locator("input[role=combobox][value='Two answers for one point']").click()
+    page.get_by_role("option", name=lesson.title).click()
+    page.get_by_role("button", name="open lesson").click()
+    page.wait_for_function(f"document.body.innerText.includes({lesson.title!r})")
+    # The lesson quotes σ2 at its start pose; the readouts show the solved pose's σ2.
+    page.wait_for_function(f"document.body.innerText.includes({figures['sigma2']!r})")
+    page.wait_for_function("document.querySelector('#ro-status') && "
+                           "document.querySelector('#ro-status').innerText === 'converged'")
+    sigma2 = float(page.inner_text("#ro-sigma2"))
+    arm = get_arm("planar2")
+    q1, q2 = (float(page.inner_text(f"#ro-q-theta{i}").rstrip("°")) for i in (1, 2))
+    m = metrics(arm, np.radians([q1, q2]))
+    # Printed to 6 decimals (σ2) from angles printed to 3: σ2 moves ≤ ~0.15 m/rad × 1e-3°.
+    assert abs(sigma2 - m.sigma[1]) <= 5e-7 + 0.15 * np.radians(5e-4)
+    page.screenshot(path=str(shots / "e2e-lesson-4.png"))
