@@ -270,7 +270,7 @@ class Session:
                                     section_size=r / 2, position=(0.0, 0.0, -0.001)))
         nodes.append(scene.add_box("/base", color=(71, 85, 105),
                                    dimensions=(0.12 * r, 0.12 * r, 0.04 * r),
-                                   position=(0.0, 0.0, -0.02 * r)))
+                                   position=(0.0, 0.0, -0.035 * r)))
         self.visual = sc.ArmVisual(scene, arm, "/arm", opacity=None, show_frame=True)
         if self.urdf_view is not None:
             self.urdf_view.remove()
