@@ -26,10 +26,14 @@ def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 def matrix_to_rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """Inverse of :func:`rpy_to_matrix` (pitch in [−π/2, π/2]; at ±π/2 roll is set to 0)."""
+    """Inverse of :func:`rpy_to_matrix`, accurate to round-off everywhere (atan2 throughout).
+
+    Pitch is in [−π/2, π/2]; at ±π/2 (gimbal lock) roll is taken as 0.
+    """
     R = np.asarray(R, dtype=float)
-    pitch = float(np.arcsin(np.clip(-R[2, 0], -1.0, 1.0)))
-    if abs(R[2, 0]) < 1 - 1e-12:
+    cp = float(np.hypot(R[0, 0], R[1, 0]))
+    pitch = float(np.arctan2(-R[2, 0], cp))
+    if cp > 1e-12:
         return float(np.arctan2(R[2, 1], R[2, 2])), pitch, float(np.arctan2(R[1, 0], R[0, 0]))
     return 0.0, pitch, float(np.arctan2(-R[0, 1], R[1, 1]))
 

@@ -59,6 +59,7 @@ import numpy as np
 from ..kinematics.arm import TASKS, Arm, Joint, Reach
 from ..kinematics.errors import InvalidInput
 from ..kinematics.metrics import SERVO_LIMIT_DEG_S
+from ..kinematics.rotations import matrix_to_rpy, rpy_to_matrix
 
 URDF_JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 SUPPORTED_JOINT_TYPES = ("revolute", "continuous", "fixed")
@@ -92,31 +93,6 @@ def _num(x: float) -> str:
 
 def _nums(values) -> str:
     return " ".join(_num(v) for v in np.ravel(values))
-
-
-def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """URDF's fixed-axis roll-pitch-yaw: ``Rz(yaw) · Ry(pitch) · Rx(roll)`` [rad]."""
-    cr, sr = np.cos(roll), np.sin(roll)
-    cp, sp = np.cos(pitch), np.sin(pitch)
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
-
-
-def matrix_to_rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """Inverse of :func:`rpy_to_matrix`, accurate to round-off everywhere (atan2 throughout).
-
-    Pitch is in [−π/2, π/2]; at ±π/2 (gimbal lock) roll is taken as 0.
-    """
-    R = np.asarray(R, dtype=float)
-    cp = float(np.hypot(R[0, 0], R[1, 0]))
-    pitch = float(np.arctan2(-R[2, 0], cp))
-    if cp > 1e-12:
-        return float(np.arctan2(R[2, 1], R[2, 2])), pitch, float(np.arctan2(R[1, 0], R[0, 0]))
-    return 0.0, pitch, float(np.arctan2(-R[0, 1], R[1, 1]))
 
 
 def _transform(xyz, rpy) -> np.ndarray:

@@ -39,6 +39,8 @@ import viser
 import websockets
 import zstandard
 
+from playground.kinematics.rotations import wxyz_to_matrix
+
 SUBPROTOCOL = f"viser-v{viser.__version__}"
 
 DEFAULT_CAMERA = {
@@ -380,10 +382,7 @@ class AsyncViserClient:
             if node is None or node.removed:
                 continue  # an implicit parent: identity
             t = np.asarray(node.position if node.position is not None else (0, 0, 0), float)
-            w, x, y, z = np.asarray(node.wxyz if node.wxyz is not None else (1, 0, 0, 0), float)
-            Rk = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                           [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                           [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+            Rk = wxyz_to_matrix(node.wxyz if node.wxyz is not None else (1.0, 0.0, 0.0, 0.0))
             p = p + R @ t
             R = R @ Rk
         return p
