@@ -55,7 +55,7 @@ class SolverOptions:
     """Parameters of a numeric solve. Units: tol_m [m], tol_rad [rad], lam [m], sigma0 [m/rad]."""
 
     solver: str = "adaptive"
-    lam: float = 0.05            # fixed damping for "dls"
+    lam: float = 0.01            # fixed damping for "dls" [m]
     tol_m: float = 1e-6          # position tolerance: converged when ‖e_p‖ < tol_m
     tol_rad: float = 1e-5        # orientation tolerance for pose targets
     max_iter: int = 100
