@@ -116,7 +116,6 @@ class Session:
         self.q = arm.home.copy()
         self.last_result: IKResult | None = None
         self.last_readout: Readout | None = None
-        self.listeners: list[Callable[[Session, IKResult], None]] = []
         self._reset_seen = 0
         self._lesson_seen = 0
         self._last_settings: Settings | None = None
@@ -399,8 +398,6 @@ class Session:
         self.q = result.q.copy()
         self.last_result, self.last_readout = result, readout
         self.solved_version = version
-        for listener in self.listeners:
-            listener(self, result)
         self._keep_objective_flowing(arm, s, result)
 
     def _apply_reset(self, arm: Arm, rebuild: bool) -> Settings:
@@ -670,10 +667,6 @@ def _boolean(v):
     if not isinstance(v, bool):
         raise TypeError(v)
     return v
-
-
-def _arm_change(name: str) -> dict:
-    return {"arm": name}
 
 
 def _wrap(dq: np.ndarray) -> np.ndarray:
