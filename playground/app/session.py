@@ -385,6 +385,10 @@ class Session:
         m = metrics(arm, result.q)
         readout = Readout(arm.name, arm.joint_names, s.target_m[: arm.position_dim], result, m,
                           solve_ms, _last_lambda(result), drift_mm)
+        # The session's state first, then what the browser sees: whoever reads the session
+        # after a readout arrived finds the pose that readout shows.
+        self.q = result.q.copy()
+        self.last_result, self.last_readout = result, readout
         with self.client.atomic():
             self._push(arm, s, result, m, readout)
             self.extras.after_solve(arm, s, result, q_prev, new_solve)
@@ -395,8 +399,6 @@ class Session:
         self.client.flush()
         self._last_settings = replace(s, **self._noted)
         self._noted = {}
-        self.q = result.q.copy()
-        self.last_result, self.last_readout = result, readout
         self.solved_version = version
         self._keep_objective_flowing(arm, s, result)
 
