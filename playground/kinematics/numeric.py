@@ -752,14 +752,20 @@ def self_motion(arm: Arm, q, step_rad: float, correct: bool = True) -> tuple[np.
     tip0 = fk_pose(arm, q)[: arm.position_dim, 3]
     q_new = _keep_in_limits(arm, q + step_rad * v)
     if correct:
-        for _ in range(5):
-            T = fk_pose(arm, q_new)
-            e = tip0 - T[: arm.position_dim, 3]
-            if np.linalg.norm(e) < 1e-12:
-                break
-            q_new = _keep_in_limits(arm, q_new + damped_step(position_jacobian(arm, q_new), e))
+        q_new = hold_tip(arm, q_new, tip0)
     drift = float(np.linalg.norm(fk_pose(arm, q_new)[: arm.position_dim, 3] - tip0))
     return q_new, drift
+
+
+def hold_tip(arm: Arm, q: np.ndarray, tip_m: np.ndarray, iterations: int = 5,
+             tol_m: float = 1e-12) -> np.ndarray:
+    """Pseudoinverse corrections that bring the tool of ``q`` back to ``tip_m``."""
+    for _ in range(iterations):
+        e = tip_m - fk_pose(arm, q)[: arm.position_dim, 3]
+        if np.linalg.norm(e) < tol_m:
+            break
+        q = _keep_in_limits(arm, q + damped_step(position_jacobian(arm, q), e))
+    return q
 
 
 def with_options(options: SolverOptions | None, **changes) -> SolverOptions:

@@ -22,18 +22,7 @@ import numpy as np
 from .arm import Arm
 from .fk import check_q, fk_position
 from .jacobian import position_jacobian
-from .numeric import NullSpaceObjective, _keep_in_limits, damped_step, null_space_projector
-
-
-def hold_tip(arm: Arm, q: np.ndarray, tip_m: np.ndarray, iterations: int = 5,
-             tol_m: float = 1e-12) -> np.ndarray:
-    """Pseudoinverse corrections that bring the tool of ``q`` back to ``tip_m``."""
-    for _ in range(iterations):
-        e = tip_m - fk_position(arm, q)
-        if np.linalg.norm(e) < tol_m:
-            break
-        q = _keep_in_limits(arm, q + damped_step(position_jacobian(arm, q), e))
-    return q
+from .numeric import NullSpaceObjective, _keep_in_limits, hold_tip, null_space_projector
 
 
 def objective_step(arm: Arm, q, objective: NullSpaceObjective,

@@ -436,9 +436,11 @@ class AsyncViserClient:
 class FakeBrowser:
     """A synchronous handle on an :class:`AsyncViserClient` running on its own loop thread.
 
-    >>> with FakeBrowser(port) as b:                      # doctest: +SKIP
-    ...     b.wait_readout(lambda r: r["ro-status"] == "converged")
-    ...     b.drag((0.25, 0.1, 0.0))
+    Use it like this (``port`` being a running playground's)::
+
+        with FakeBrowser(port) as b:
+            b.wait_readout(lambda r: r["ro-status"] == "converged")
+            b.drag((0.25, 0.1, 0.0))
     """
 
     def __init__(self, port: int, host: str = "127.0.0.1", *, camera: dict | None = None,

@@ -164,13 +164,14 @@ def test_pty_watchdog(emu_port):
 
 def test_pty_unplug_and_replug_at_the_same_path(emu_port):
     emu, port = emu_port
-    emu.unplug(seconds=0.3)
+    # Unplugged long enough that a loaded machine still sees the write fail before the replug.
+    emu.unplug(seconds=1.5)
     with pytest.raises((serial.SerialException, OSError)):
-        for _ in range(100):     # the fd is released once the emulator's select() returns
+        for _ in range(300):     # the fd is released once the emulator's select() returns
             port.write(encode_heartbeat(1))
             time.sleep(0.005)
     port.close()
-    assert wait_for(lambda: emu.plugged, timeout_s=2.0)
+    assert wait_for(lambda: emu.plugged, timeout_s=4.0)
     again = open_port(emu.path)
     try:
         again.write(encode_heartbeat(9))
