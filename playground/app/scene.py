@@ -10,7 +10,6 @@ import numpy as np
 import viser
 
 from ..kinematics.arm import Arm
-from ..kinematics.fk import joint_rotations
 from ..kinematics.rotations import matrix_to_wxyz
 
 LINK_COLORS = ((52, 120, 246), (234, 88, 12), (22, 163, 74), (147, 51, 234), (219, 39, 119),
@@ -47,9 +46,31 @@ def frame_names(arm: Arm, prefix: str) -> list[str]:
 
 def local_rotations_wxyz(arm: Arm, q: np.ndarray) -> np.ndarray:
     """Each joint frame's rotation relative to its parent, ``origin_R · Rot(axis, q)``, as
-    quaternions (n, 4)."""
-    R = arm.origins[:, :3, :3] @ joint_rotations(arm, np.asarray(q, dtype=float))
-    return np.array([matrix_to_wxyz(r) for r in R])
+    quaternions (n, 4): ``q_origin ⊗ (cos(q/2), sin(q/2)·axis)``."""
+    half = 0.5 * np.asarray(q, dtype=float)
+    turn = np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * arm.axes], axis=1)
+    return _quat_mul(_origin_quats(arm), turn)
+
+
+_ORIGIN_QUATS: dict[int, tuple[Arm, np.ndarray]] = {}
+
+
+def _origin_quats(arm: Arm) -> np.ndarray:
+    hit = _ORIGIN_QUATS.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        hit = (arm, np.array([matrix_to_wxyz(o[:3, :3]) for o in arm.origins]))
+        _ORIGIN_QUATS[id(arm)] = hit
+    return hit[1]
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products of (n, 4) quaternions (w, x, y, z)."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=1)
 
 
 class ArmVisual:

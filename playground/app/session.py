@@ -120,6 +120,7 @@ class Session:
         self._lesson_seen = 0
         self._last_settings: Settings | None = None
         self._noted: dict = {}
+        self._sent: dict = {}   # last values of rarely-changing scene properties
         self._base: IKResult | None = None   # the last solve, before any self-motion swing
         self._last_key: Settings | None = None
         self._t0 = time.perf_counter()
@@ -261,6 +262,7 @@ class Session:
                 g.remove()
             self.extras.remove_nodes()
         self.arm = arm
+        self._sent = {}
         planar = arm.task == "xy"
         self.redundancy_folder.visible = arm.dof > arm.position_dim and arm.task != "pose"
         r = arm.reach.outer_m
@@ -545,16 +547,19 @@ class Session:
             target = target / far * DISPLAY_LIMIT_M
         ok = result.converged
         self.target_mark.position = tuple(target)
-        self.target_mark.color = sc.TARGET_OK if ok else sc.TARGET_BAD
-        miss = np.array([[tip, target]], dtype=np.float32)
-        self.miss_line.points = miss
+        # Only what changed goes out: every property set costs a message or a comparison.
+        self._set_once("mark_ok", ok, lambda: setattr(
+            self.target_mark, "color", sc.TARGET_OK if ok else sc.TARGET_BAD))
+        if not ok:
+            self.miss_line.points = np.array([[tip, target]], dtype=np.float32)
         self.miss_line.visible = not ok
         self._push_ghosts(arm, s, result)
         if s.show_ellipse:
             seg = sc.manipulability_segments(tip[: arm.position_dim], m.ellipsoid_axes,
                                              m.position_sigma, ELLIPSE_SCALE_M)
             self.ellipse.points = seg
-            self.ellipse.colors = sc.colors_for(seg, sc.ELLIPSE_COLOR)
+            self._set_once("ellipse_n", seg.shape, lambda: setattr(
+                self.ellipse, "colors", sc.colors_for(seg, sc.ELLIPSE_COLOR)))
         self.ellipse.visible = s.show_ellipse
         show_obstacle = s.objective == "obstacle" and arm.name == "planar3"
         self.obstacle.visible = show_obstacle
@@ -564,14 +569,22 @@ class Session:
         self.readout.content = readout_html(readout)
         self._push_plots(m, result)
 
+    def _set_once(self, key: str, value, apply) -> None:
+        """Run ``apply`` only when ``value`` differs from the last one seen under ``key``."""
+        if self._sent.get(key, _UNSET) != value:
+            self._sent[key] = value
+            apply()
+
     def _push_ghosts(self, arm: Arm, s: Settings, result: IKResult) -> None:
         others = []
         if s.show_ghosts and self.ghosts:
             sols = result.solutions
             if not sols:
                 sols = _analytic_for_display(arm, s)
-            others = [sol.q for sol in sols
-                      if np.linalg.norm(_wrap(sol.q - result.q)) > 1e-6][: len(self.ghosts)]
+            if sols:
+                qs = np.array([sol.q for sol in sols])
+                differs = np.abs(_wrap(qs - result.q)).max(axis=1) > 1e-6
+                others = list(qs[differs][: len(self.ghosts)])
         for ghost, q in zip(self.ghosts, others):
             ghost.update(q)
         for i, ghost in enumerate(self.ghosts):
@@ -601,6 +614,9 @@ class Session:
             self.err_plot.data = (k, np.asarray(err, dtype=float))
 
 
+_UNSET = object()
+
+
 def _finite_pose(position, wxyz) -> bool:
     """A gizmo pose is usable: 3 finite coordinates and a finite, nonzero quaternion."""
     try:
@@ -608,8 +624,10 @@ def _finite_pose(position, wxyz) -> bool:
         w = np.asarray(wxyz, dtype=float)
     except (TypeError, ValueError):
         return False
-    return (p.shape == (3,) and w.shape == (4,) and bool(np.all(np.isfinite(p)))
-            and bool(np.all(np.isfinite(w))) and float(np.linalg.norm(w)) > 1e-9)
+    if p.shape != (3,) or w.shape != (4,):
+        return False
+    vals = p.tolist() + w.tolist()
+    return all(math.isfinite(v) for v in vals) and sum(v * v for v in vals[3:]) > 1e-18
 
 
 def _numbers_text(values) -> str:
