@@ -164,9 +164,9 @@ class Extras:
     def _wire(self) -> None:
         s = self.s
 
-        def user(handle, fn):
+        def user(handle, fn):  # records only: runs on the event loop, in order with drags
             @handle.on_update
-            def _(event: viser.GuiEvent) -> None:
+            async def _(event: viser.GuiEvent) -> None:
                 if event.client_id is not None:
                     fn(event.target.value)
 

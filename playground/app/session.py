@@ -215,9 +215,12 @@ class Session:
         labels_to_solver = {v: k for k, v in SOLVER_LABELS.items()}
 
         def on(handle, label: str, check, apply):
-            """Validate what the browser sent (a websocket peer can send anything), then record."""
+            """Validate what the browser sent (a websocket peer can send anything), then record.
+
+            Like the gizmo's, these callbacks only record, so they run on viser's event loop:
+            a value changed before a drag is then recorded before that drag."""
             @handle.on_update
-            def _(event: viser.GuiEvent) -> None:
+            async def _(event: viser.GuiEvent) -> None:
                 if event.client_id is None:  # written by the worker, not the user
                     return
                 value = event.target.value
@@ -244,7 +247,7 @@ class Session:
         on(self.ellipse_cb, "ellipse", _boolean, lambda v: {"show_ellipse": v})
 
         @self.reset_btn.on_click
-        def _(event: viser.GuiEvent) -> None:
+        async def _(event: viser.GuiEvent) -> None:
             with self._lock:
                 count = self.settings.reset + 1
             self.request(reset=count, rejected="")
@@ -314,8 +317,11 @@ class Session:
         nodes += [self.target_mark, self.gizmo, self.obstacle, self.obstacle_gizmo]
         self._scene_nodes = nodes
 
+        # The gizmo's callbacks only record the request (a lock and a notify, no solving), so
+        # they run as coroutines on viser's event loop instead of hopping to its thread pool:
+        # at 20 Hz per tab that handoff was a tenth of the server's time with 30 tabs.
         @self.gizmo.on_update
-        def _(event: viser.TransformControlsEvent) -> None:
+        async def _(event: viser.TransformControlsEvent) -> None:
             t = event.target
             if not _finite_pose(t.position, t.wxyz):
                 self.request(rejected=_rejected_text("target", t.position, t.wxyz))
@@ -325,7 +331,7 @@ class Session:
                          rejected="")
 
         @self.obstacle_gizmo.on_update
-        def _(event: viser.TransformControlsEvent) -> None:
+        async def _(event: viser.TransformControlsEvent) -> None:
             t = event.target
             if not _finite_pose(t.position, t.wxyz):
                 self.request(rejected=_rejected_text("obstacle", t.position, t.wxyz))
