@@ -178,7 +178,7 @@ class Extras:
         user(self.lang_dd, set_lang)
 
         @self.open_btn.on_click
-        def _(event: viser.GuiEvent) -> None:
+        async def _(event: viser.GuiEvent) -> None:  # records only: in order with drags
             lang = self.lang_dd.value
             titles = self._titles(lang)
             if self.lesson_dd.value in titles:
@@ -191,7 +191,7 @@ class Extras:
         user(self.map_dd, lambda v: s.request(map_metric=v) if v in MAP_METRICS else None)
 
         @self.rec_btn.on_click
-        def _(event: viser.GuiEvent) -> None:
+        async def _(event: viser.GuiEvent) -> None:  # records only: in order with drags
             s.request(recording=not s.settings.recording)
 
         @self.save_btn.on_click

@@ -99,17 +99,17 @@ class MirrorPanel:
         self.ghost: sc.ArmVisual | None = None
 
         @self.take_btn.on_click
-        def _(event: viser.GuiEvent) -> None:
+        async def _(event: viser.GuiEvent) -> None:  # no waiting: safe on the event loop
             hub.take(session)
             session.request_mirror_refresh()
 
         @self.estop_btn.on_click
-        def _(event: viser.GuiEvent) -> None:
+        async def _(event: viser.GuiEvent) -> None:  # no waiting: safe on the event loop
             hub.mirror.estop(wait_s=0.0)
             session.request_mirror_refresh()
 
         @self.resume_btn.on_click
-        def _(event: viser.GuiEvent) -> None:
+        async def _(event: viser.GuiEvent) -> None:  # no waiting: safe on the event loop
             if hub.holds(session):
                 hub.mirror.resume()
             session.request_mirror_refresh()
