@@ -326,7 +326,9 @@ def test_switching_the_arm_at_runtime(playground, browser, name):
     b.wait_readout()
     arm = get_arm(name)
     mark = b.mark()
-    r = set_and_wait(b, "arm", name, lambda r: f"ro-q-{arm.joint_names[0]}" in r.cells)
+    # The new arm's readout has exactly its joints (planar2 has a theta1 too).
+    r = set_and_wait(b, "arm", name, lambda r: sorted(k for k in r.cells if k.startswith(
+        "ro-q-")) == sorted(f"ro-q-{j}" for j in arm.joint_names))
     home_T = fk_pose(arm, arm.home)
     assert r["ro-status"] == "converged"
     assert shows_target(home_T[:3, 3], arm.position_dim)(r), r["ro-target"]
