@@ -135,6 +135,7 @@ class Playground:
         with self._lock:
             session = self.sessions.pop(client.client_id, None)
         if session is not None:
+            session.closed = True  # late timers and ticks must not wake it again
             self.worker.forget(session)
             if self.mirror_hub is not None:
                 self.mirror_hub.detach(session)

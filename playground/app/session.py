@@ -102,6 +102,7 @@ class Session:
                  notify: Callable[[Session], None], urdf_paths: dict | None = None,
                  mirror_hub=None):
         self.client = client
+        self.closed = False  # set by the server when the tab disconnects
         self.mirror_hub = mirror_hub
         self.mirror_panel = None
         self.urdf_paths = dict(urdf_paths or {})
@@ -138,6 +139,8 @@ class Session:
 
     def request(self, **changes) -> None:
         """Record a change of settings and wake the worker; never solves here."""
+        if self.closed:  # a late timer or monitor tick after the tab went away
+            return
         with self._lock:
             self.settings = replace(self.settings, **changes)
             self.version += 1
