@@ -320,11 +320,12 @@ class Session:
         nodes += [self.target_mark, self.gizmo, self.obstacle, self.obstacle_gizmo]
         self._scene_nodes = nodes
 
-        # The gizmo's callbacks only record the request (a lock and a notify, no solving), so
-        # they run as coroutines on viser's event loop instead of hopping to its thread pool:
-        # at 20 Hz per tab that handoff was a tenth of the server's time with 30 tabs.
+        # Unlike the GUI callbacks, the gizmo's stay plain functions (viser's thread pool):
+        # viser re-broadcasts a gizmo pose right after its callbacks return, under the node's
+        # name, and a coroutine would let the worker's restore of a rejected pose be queued
+        # first and then coalesced away by that broadcast.
         @self.gizmo.on_update
-        async def _(event: viser.TransformControlsEvent) -> None:
+        def _(event: viser.TransformControlsEvent) -> None:
             t = event.target
             if not _finite_pose(t.position, t.wxyz):
                 self.request(rejected=_rejected_text("target", t.position, t.wxyz))
@@ -334,7 +335,7 @@ class Session:
                          rejected="")
 
         @self.obstacle_gizmo.on_update
-        async def _(event: viser.TransformControlsEvent) -> None:
+        def _(event: viser.TransformControlsEvent) -> None:
             t = event.target
             if not _finite_pose(t.position, t.wxyz):
                 self.request(rejected=_rejected_text("obstacle", t.position, t.wxyz))
