@@ -268,12 +268,14 @@ class PtyEmulator:
         self.stop()
 
     def _plug(self, send_ready: bool) -> None:
-        self._master, self._slave, self.pts = _new_pty()
+        master, slave, pts = _new_pty()
         tmp_link = self.path + ".new"
         if os.path.lexists(tmp_link):
             os.unlink(tmp_link)
-        os.symlink(self.pts, tmp_link)
+        os.symlink(pts, tmp_link)
         os.replace(tmp_link, self.path)        # atomic re-point, like udev's by-id links
+        # Only now is it "plugged": whoever sees `plugged` can open `path`.
+        self._master, self._slave, self.pts = master, slave, pts
         if send_ready:
             self._write(self.device.boot(time.monotonic()))
 
