@@ -69,6 +69,12 @@ class FrameRecord:
     q_rad: tuple[float, ...] = ()
 
 
+# Device events that only bump a MirrorState counter: event kind -> counter name.
+_EVENT_COUNTERS = {"missing_ack": "missing_acks", "late_ack": "late_acks",
+                   "bad_frame": "bad_frames", "echo": "echoes", "unexpected": "unexpected",
+                   "device_error": "device_errors", "watchdog": "watchdog_trips"}
+
+
 @dataclass(frozen=True)
 class MirrorState:
     """A snapshot for a UI or the CLI. Counters are since the mirror started."""
@@ -535,20 +541,8 @@ class Mirror:
             elif ev.kind == "nack":
                 c["nacks"] += 1
                 self._nack_reasons[ev.detail] = self._nack_reasons.get(ev.detail, 0) + 1
-            elif ev.kind == "missing_ack":
-                c["missing_acks"] += 1
-            elif ev.kind == "late_ack":
-                c["late_acks"] += 1
-            elif ev.kind == "bad_frame":
-                c["bad_frames"] += 1
-            elif ev.kind == "echo":
-                c["echoes"] += 1
-            elif ev.kind == "unexpected":
-                c["unexpected"] += 1
-            elif ev.kind == "device_error":
-                c["device_errors"] += 1
-            elif ev.kind == "watchdog":
-                c["watchdog_trips"] += 1
+            elif ev.kind in _EVENT_COUNTERS:
+                c[_EVENT_COUNTERS[ev.kind]] += 1
             elif ev.kind == "ready":
                 s["firmware"], s["device_channels"] = ev.detail, ev.channels
         if ev.kind == "nack":
