@@ -292,15 +292,17 @@ class Extras:
         if new_solve:
             top = max(len(hist) - 1, 1)
             k = max(len(hist) - 1, 0)
-            self.replay_sl.max = top
-            self.replay_sl.value = k
-            self.s.note(replay_k=k)
+            sc.put(self.replay_sl, "max", top)
+            if self.replay_sl.value != k:
+                self.replay_sl.value = k
+            if st.replay_k != k:
+                self.s.note(replay_k=k)
         else:
             k = st.replay_k
         show = st.replay and len(hist) > 0
         self.replay_ghost.set_visible(show)
         if not show:
-            self.replay_md.content = ("<i>numeric solves only</i>" if st.replay else "")
+            sc.put(self.replay_md, "content", "<i>numeric solves only</i>" if st.replay else "")
             return
         k = int(np.clip(k, 0, len(hist) - 1))
         it = hist[k]
@@ -316,7 +318,7 @@ class Extras:
         self.pinv_ghost.set_visible(show)
         self.dls_ghost.set_visible(show)
         if not show:
-            self.compare_md.content = ""
+            sc.put(self.compare_md, "content", "")
             return
         if not new_solve:
             return
@@ -336,13 +338,13 @@ class Extras:
     def _map(self, arm: Arm, st: Settings, result: IKResult) -> None:
         if st.map_metric == "off" or arm.task != "xy":
             if self.map_image is not None:
-                self.map_image.visible = False
-            self.map_md.content = "" if arm.task == "xy" else "<i>planar arms only</i>"
+                sc.put(self.map_image, "visible", False)
+            sc.put(self.map_md, "content", "" if arm.task == "xy" else "<i>planar arms only</i>")
             return
         branch = "down" if result.q[1] >= 0 else "up"
         key = (arm.name, st.map_metric, branch)
         if key == self._map_key:
-            self.map_image.visible = True
+            sc.put(self.map_image, "visible", True)
             return
         m = planar_metric_map(arm, st.map_metric, branch=branch, n=256)
         values = m.values
@@ -380,5 +382,5 @@ class Extras:
                                          target_m=target)
         if self.recording is not None:
             state = "recording" if st.recording else "stopped"
-            self.rec_md.content = (f"<span id='rec-count'>{len(self.recording)}</span> "
+            sc.put(self.rec_md, "content", f"<span id='rec-count'>{len(self.recording)}</span> "
                                    f"samples ({state})")

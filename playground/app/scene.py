@@ -6,6 +6,8 @@ nodes of one client. Nothing here solves anything.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import viser
 
@@ -34,6 +36,17 @@ def _z_to(direction: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
+def put(handle, name: str, value) -> None:
+    """``handle.<name> = value`` unless the handle already holds exactly that value.
+
+    For hashable values (text, flags, tuples). Reading a property is cheap; viser's setter
+    casts the value through its type hints before it compares, and every tab pays that on
+    every update.
+    """
+    if getattr(handle, name) != value:
+        setattr(handle, name, value)
+
+
 def frame_names(arm: Arm, prefix: str) -> list[str]:
     """Scene names of the joint frames (nested like the chain), then the tool."""
     names, path = [], prefix
@@ -50,6 +63,21 @@ def local_rotations_wxyz(arm: Arm, q: np.ndarray) -> np.ndarray:
     half = 0.5 * np.asarray(q, dtype=float)
     turn = np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * arm.axes], axis=1)
     return _quat_mul(_origin_quats(arm), turn)
+
+
+def local_rotations_one(origin_wxyz: list[tuple], axes: list[tuple], q) -> list[tuple]:
+    """:func:`local_rotations_wxyz` for one pose in plain floats, as (w, x, y, z) tuples: a
+    handful of joints costs less this way than numpy's per-call overhead."""
+    out = []
+    for (ow, ox, oy, oz), (ax, ay, az), qi in zip(origin_wxyz, axes,
+                                                  np.asarray(q, dtype=float).tolist()):
+        c, s = math.cos(0.5 * qi), math.sin(0.5 * qi)
+        bx, by, bz = s * ax, s * ay, s * az
+        out.append((ow * c - ox * bx - oy * by - oz * bz,
+                    ow * bx + ox * c + oy * bz - oz * by,
+                    ow * by - ox * bz + oy * c + oz * bx,
+                    ow * bz + ox * by - oy * bx + oz * c))
+    return out
 
 
 _ORIGIN_QUATS: dict[int, tuple[Arm, np.ndarray]] = {}
@@ -111,10 +139,17 @@ class ArmVisual:
                                     position=tuple(arm.tool[:3, 3]),
                                     wxyz=tuple(matrix_to_wxyz(arm.tool[:3, :3])))
         self.visible = True
+        self._origins = [tuple(float(v) for v in w) for w in _origin_quats(arm)]
+        self._axes = [tuple(float(v) for v in a) for a in arm.axes]
+        self._sent = [tuple(float(v) for v in w) for w in wxyz]
 
-    def update(self, q: np.ndarray) -> None:
-        for handle, wxyz in zip(self.frames, local_rotations_wxyz(self.arm, q)):
-            handle.wxyz = tuple(wxyz)
+    def update(self, q) -> None:
+        """Turn each joint frame to ``q`` [rad]; frames whose orientation is unchanged send
+        nothing. Plain floats: a handful of joints is cheaper than numpy's per-call cost."""
+        for i, (handle, wxyz) in enumerate(zip(self.frames, local_rotations_one(self._origins, self._axes, q))):
+            if wxyz != self._sent[i]:
+                self._sent[i] = wxyz
+                handle.wxyz = wxyz
 
     def set_visible(self, visible: bool) -> None:
         if visible != self.visible:
@@ -160,9 +195,21 @@ def circle_segments(center, radius: float, n: int = 96, normal: str = "z") -> np
 
 def ellipse_segments(center: np.ndarray, axes: np.ndarray, n: int = 64) -> np.ndarray:
     """An ellipse ``center + axes @ (cos t, sin t)`` as (n, 2, 3) segments; axes is (3, 2)."""
-    t = np.linspace(0, 2 * np.pi, n + 1)
-    pts = center + (axes @ np.stack([np.cos(t), np.sin(t)])).T
-    return np.stack([pts[:-1], pts[1:]], axis=1).astype(np.float32)
+    pts = (center + (axes @ _unit_circle(n)).T).astype(np.float32)
+    out = np.empty((n, 2, 3), np.float32)
+    out[:, 0], out[:, 1] = pts[:-1], pts[1:]
+    return out
+
+
+_CIRCLES: dict[int, np.ndarray] = {}
+
+
+def _unit_circle(n: int) -> np.ndarray:
+    """(cos t, sin t) at n + 1 angles from 0 to 2π, shape (2, n + 1), computed once per n."""
+    if n not in _CIRCLES:
+        t = np.linspace(0, 2 * np.pi, n + 1)
+        _CIRCLES[n] = np.stack([np.cos(t), np.sin(t)])
+    return _CIRCLES[n]
 
 
 def manipulability_segments(tip: np.ndarray, U: np.ndarray, sigma: np.ndarray,

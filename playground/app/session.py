@@ -16,7 +16,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 import viser
@@ -24,6 +24,7 @@ import viser
 from ..kinematics.arm import PRESETS, Arm, get_arm
 from ..kinematics.errors import PlaygroundError
 from ..kinematics.fk import fk_pose
+from ..kinematics.kernel import kernel_for
 from ..kinematics.metrics import metrics
 from ..kinematics.numeric import (
     IKResult,
@@ -79,6 +80,19 @@ class Settings:
     recording: bool = False
     mirror_tick: int = 0        # bumped by the mirror monitor: redraw the hardware panel
 
+    def but(self, **changes) -> Settings:
+        """A copy with some fields changed: ``dataclasses.replace`` without re-running
+        ``__init__`` (this runs for every gizmo event of every tab)."""
+        unknown = changes.keys() - _SETTINGS_FIELDS
+        if unknown:
+            raise TypeError(f"Settings has no field(s) {', '.join(sorted(unknown))}")
+        new = object.__new__(Settings)
+        new.__dict__.update(self.__dict__)
+        new.__dict__.update(changes)
+        return new
+
+
+_SETTINGS_FIELDS = frozenset(f.name for f in fields(Settings))
 # Settings that only change what is drawn: changing them never re-solves.
 VIEW_ONLY = dict(self_motion_rad=0.0, show_ghosts=True, show_ellipse=True, rejected="", tick=0,
                  lesson="", lesson_seq=0, replay=False, replay_k=0, compare=False,
@@ -142,7 +156,7 @@ class Session:
         if self.closed:  # a late timer or monitor tick after the tab went away
             return
         with self._lock:
-            self.settings = replace(self.settings, **changes)
+            self.settings = self.settings.but(**changes)
             self.version += 1
         self._notify(self)
 
@@ -151,7 +165,7 @@ class Session:
         scrubber jumping to the newest iterate), without asking for another update. Keeps
         the settings equal to what the controls show, so the user's next move registers."""
         with self._lock:
-            self.settings = replace(self.settings, **changes)
+            self.settings = self.settings.but(**changes)
         self._noted.update(changes)
 
     def snapshot(self) -> tuple[Settings, int]:
@@ -358,7 +372,7 @@ class Session:
         if version == self.solved_version:
             return
         if self._last_settings is not None and \
-                replace(s, mirror_tick=0) == replace(self._last_settings, mirror_tick=0):
+                s.but(mirror_tick=0) == self._last_settings.but(mirror_tick=0):
             # Only the mirror's state moved on: redraw its panel, nothing else.
             if self.mirror_panel is not None:
                 with self.client.atomic():
@@ -376,7 +390,7 @@ class Session:
         arm = self.arm
         q_prev = self.q.copy()
         t0 = time.perf_counter()
-        key = replace(s, **VIEW_ONLY)  # what needs a new solve
+        key = s.but(**VIEW_ONLY)  # what needs a new solve
         target_moved = key.target_m != getattr(self._last_key, "target_m", None)
         if key == self._last_key and self._base is not None:
             result = self._base  # only the view or the self-motion changed: no new solve
@@ -409,7 +423,7 @@ class Session:
                 self.mirror_panel.push()
         # Send now: viser otherwise holds a window's messages for up to 1/60 s.
         self.client.flush()
-        self._last_settings = replace(s, **self._noted)
+        self._last_settings = s.but(**self._noted)
         self._noted = {}
         self.solved_version = version
         self._keep_objective_flowing(arm, s, result)
@@ -484,7 +498,7 @@ class Session:
         self._apply_reset(arm, rebuild=self.arm is None or arm.name != self.arm.name)
         target = tuple(float(v) for v in setup.target_m) + (0.0,) * (3 - len(setup.target_m))
         with self._lock:
-            self.settings = replace(self.settings, target_m=target, solver=setup.solver,
+            self.settings = self.settings.but(target_m=target, solver=setup.solver,
                                     lam=float(setup.lam) if setup.lam else self.settings.lam,
                                     branch=setup.branch if setup.branch in
                                     ("nearest", "up", "down") else "nearest")
@@ -548,7 +562,7 @@ class Session:
         self.visual.update(result.q)
         if self.urdf_view is not None:
             self.urdf_view.update(result.q)
-        tip = fk_pose(arm, result.q)[:3, 3]
+        tip = np.array(kernel_for(arm)(result.q.tolist())[2])
         target = np.array(s.target_m)
         if arm.task == "xy":
             target[2] = 0.0
@@ -556,13 +570,13 @@ class Session:
         if far > DISPLAY_LIMIT_M:  # float32 on the wire: keep absurd targets drawable
             target = target / far * DISPLAY_LIMIT_M
         ok = result.converged
-        self.target_mark.position = tuple(target)
+        self.target_mark.position = tuple(target.tolist())
         # Only what changed goes out: every property set costs a message or a comparison.
         self._set_once("mark_ok", ok, lambda: setattr(
             self.target_mark, "color", sc.TARGET_OK if ok else sc.TARGET_BAD))
         if not ok:
             self.miss_line.points = np.array([[tip, target]], dtype=np.float32)
-        self.miss_line.visible = not ok
+        sc.put(self.miss_line, "visible", not ok)
         self._push_ghosts(arm, s, result)
         if s.show_ellipse:
             seg = sc.manipulability_segments(tip[: arm.position_dim], m.ellipsoid_axes,
@@ -570,13 +584,13 @@ class Session:
             self.ellipse.points = seg
             self._set_once("ellipse_n", seg.shape, lambda: setattr(
                 self.ellipse, "colors", sc.colors_for(seg, sc.ELLIPSE_COLOR)))
-        self.ellipse.visible = s.show_ellipse
+        sc.put(self.ellipse, "visible", s.show_ellipse)
         show_obstacle = s.objective == "obstacle" and arm.name == "planar3"
-        self.obstacle.visible = show_obstacle
-        self.obstacle_gizmo.visible = show_obstacle
+        sc.put(self.obstacle, "visible", show_obstacle)
+        sc.put(self.obstacle_gizmo, "visible", show_obstacle)
         if show_obstacle:
             self.obstacle.position = s.obstacle_m
-        self.readout.content = readout_html(readout)
+        sc.put(self.readout, "content", readout_html(readout))
         self._push_plots(m, result)
 
     def _set_once(self, key: str, value, apply) -> None:
@@ -588,13 +602,12 @@ class Session:
     def _push_ghosts(self, arm: Arm, s: Settings, result: IKResult) -> None:
         others = []
         if s.show_ghosts and self.ghosts:
-            sols = result.solutions
-            if not sols:
-                sols = _analytic_for_display(arm, s)
-            if sols:
-                qs = np.array([sol.q for sol in sols])
-                differs = np.abs(_wrap(qs - result.q)).max(axis=1) > 1e-6
-                others = list(qs[differs][: len(self.ghosts)])
+            sols = result.solutions or _analytic_for_display(arm, s)
+            q = result.q.tolist()
+            for sol in sols:  # the solutions other than the one shown (angles mod 2π)
+                if len(others) < len(self.ghosts) and max(
+                        abs(_wrap_one(a - b)) for a, b in zip(sol.q.tolist(), q)) > 1e-6:
+                    others.append(sol.q)
         for ghost, q in zip(self.ghosts, others):
             ghost.update(q)
         for i, ghost in enumerate(self.ghosts):
@@ -699,8 +712,9 @@ def _boolean(v):
     return v
 
 
-def _wrap(dq: np.ndarray) -> np.ndarray:
-    return (dq + np.pi) % (2 * np.pi) - np.pi
+def _wrap_one(a: float) -> float:
+    """An angle difference wrapped to [−π, π)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
 
 
 def _last_lambda(result: IKResult) -> float | None:

@@ -35,6 +35,7 @@ Branch names (the order the batched kernels use along their solution axis):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -140,6 +141,26 @@ def _two_link(l1: float, l2: float, x, y, tol_m: float = REACH_TOL_M, out=None):
     _fix_minus_pi(t1p)
     _fix_minus_pi(t1n)
     return t1p, t2p, t1n, t2n, reachable
+
+
+def _two_link_one(l1: float, l2: float, x: float, y: float) -> tuple[tuple, tuple]:
+    """:func:`_two_link` for one target in plain floats: ``((θ1, θ2) down, (θ1, θ2) up)``.
+
+    The same operations in the same order (numpy's per-call cost dominates a single target);
+    a test holds the two to the same answers.
+    """
+    r2 = x * x + y * y                       # may overflow to inf: D then clips to 1
+    d = (r2 - (l1 * l1 + l2 * l2)) * (1.0 / (2.0 * l1 * l2))
+    d = min(1.0, max(-1.0, d))
+    s = math.sqrt(1.0 - d * d)
+    t2p = math.atan2(s, d)
+    t2n = -t2p if t2p != PI else PI          # folded: θ2 = π on both branches
+    a = d * l2 + l1
+    b = s * l2
+    ya, xb, xa, yb = y * a, x * b, x * a, y * b
+    t1p = math.atan2(ya - xb, xa + yb)
+    t1n = math.atan2(ya + xb, xa - yb)
+    return (t1p if t1p != -PI else PI, t2p), (t1n if t1n != -PI else PI, t2n)
 
 
 def planar2_ik(l1_m: float, l2_m: float, x, y, tol_m: float = REACH_TOL_M):
@@ -525,8 +546,7 @@ def analytic_solutions(arm: Arm, position, rotation=None, *, q_hint=None) -> lis
         check = _reach(reach_of, arm, p)
         if not check.reachable:
             _raise_unreachable(arm, p, check)
-        q_down, q_up, _ = planar2_ik(l1, l2, p[0], p[1])
-        qs, names = np.stack([q_down, q_up]), PLANAR2_BRANCHES
+        qs, names = np.array(_two_link_one(l1, l2, float(p[0]), float(p[1]))), PLANAR2_BRANCHES
     elif arm.name == "desk3":
         _geometry(arm, "desk3")
         check = _reach(reach_of, arm, p)

@@ -97,6 +97,24 @@ class ChainKernel:
         return jv, axes, tip, (cx, cy, cz)
 
 
+_KERNELS: dict[int, tuple[Arm, ChainKernel]] = {}
+
+
+def kernel_for(arm: Arm) -> ChainKernel:
+    """The scalar kernel of ``arm``, built once per arm object."""
+    hit = _KERNELS.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        hit = (arm, ChainKernel(arm))
+        _KERNELS[id(arm)] = hit
+    return hit[1]
+
+
+def full_jacobian_one(arm: Arm, q) -> np.ndarray:
+    """``[J_v; J_ω]`` (6, n) of one configuration, on the scalar kernel."""
+    jv, jw, _, _ = kernel_for(arm)(np.asarray(q, dtype=float).tolist())
+    return np.array([a + b for a, b in zip(jv, jw)]).T
+
+
 def _rodrigues_cols(axis, angle):
     x, y, z = axis
     c, s = math.cos(angle), math.sin(angle)

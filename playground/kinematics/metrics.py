@@ -16,6 +16,7 @@ With the SVD ``J = U Σ Vᵀ`` (``σ1 ≥ σ2 ≥ …``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +24,8 @@ import numpy as np
 from .arm import TASKS, Arm
 from .errors import InvalidInput
 from .fk import check_finite, check_q
-from .jacobian import full_jacobian, position_jacobian
+from .jacobian import position_jacobian
+from .kernel import full_jacobian_one
 
 SERVO_LIMIT_DEG_S = 400.0
 """A typical hobby servo's no-load speed [°/s]."""
@@ -118,31 +120,36 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
     task = task or arm.task
     if task not in TASKS:
         raise InvalidInput(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
-    full = full_jacobian(arm, q)
+    full = full_jacobian_one(arm, q)   # the scalar kernel: one pose, no batching overhead
     jp = full[: arm.position_dim]
     J = full if task == "pose" else jp
-    sigma = singular_values(J)
     m, n = J.shape
     u, psig, _ = np.linalg.svd(jp)
-    ptol = rank_tolerance(psig[0], jp.shape)
-    psig_eff = np.where(psig <= ptol, 0.0, psig)
-    gear = deg_per_mm(psig_eff)
+    sigma = psig if J is jp else singular_values(J)
+    s_max, s_min = float(sigma[0]), float(sigma[-1])
+    condition = math.inf if s_min <= max(m, n) * _EPS * s_max else s_max / s_min
+    p_max, p_min = float(psig[0]), float(psig[-1])
+    p_tol = max(jp.shape) * _EPS * p_max
     # A position direction with no singular value at all (rows > cols) is unreachable too.
-    worst = float(gear[-1]) if jp.shape[0] <= n else float("inf")
+    worst = math.inf if (p_min <= p_tol or jp.shape[0] > n) else math.degrees(1e-3 / p_min)
+    best = math.inf if p_max <= p_tol else math.degrees(1e-3 / p_max)
     return Metrics(
         sigma=sigma,
-        condition=float(condition_number(sigma, (m, n))),
-        manipulability=float(manipulability(sigma, (m, n))),
+        condition=condition,
+        manipulability=0.0 if m > n else math.prod(sigma.tolist()),
         det=float(np.linalg.det(J)) if m == n else None,
         position_sigma=psig,
         ellipsoid_axes=u,
         deg_per_mm_worst=worst,
-        deg_per_mm_best=float(gear[0]),
+        deg_per_mm_best=best,
         step_speed_deg_s=worst * step_mm * rate_hz,
         step_mm=step_mm,
         rate_hz=rate_hz,
         servo_limit_deg_s=servo_limit_deg_s,
     )
+
+
+_EPS = float(np.finfo(float).eps)
 
 
 def metric_map(arm: Arm, q: np.ndarray, which: str = "manipulability") -> np.ndarray:

@@ -35,7 +35,8 @@ from .arm import Arm
 from .errors import InvalidInput, NotConverged, UnreachableTarget
 from .fk import check_finite, check_q, fk_pose, joint_frames
 from .jacobian import jacobian_and_pose, position_jacobian
-from .kernel import ChainKernel, rotation_vector_cols
+from .kernel import kernel_for as _kernel
+from .kernel import rotation_vector_cols
 from .metrics import rank_tolerance
 from .rotations import rotation_error
 from .workspace import reach_of, safe_norm, unreachable_message, wrist_reach_of
@@ -91,6 +92,8 @@ class SolverOptions:
 
 def _is_real(v) -> bool:
     """A real scalar (not a bool, string or array) that the checks above can compare."""
+    if type(v) is float or type(v) is int:  # the common case, without numpy's overhead
+        return True
     if isinstance(v, (bool, np.bool_)):
         return False
     try:
@@ -480,18 +483,6 @@ def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bo
             hist.append(Iterate(q.copy(), err_p, err_o, lam, float(np.linalg.norm(step)), s_min))
         q = _keep_in_limits(arm, q + step)
     raise AssertionError("unreachable: the loop returns at k == max_iter")
-
-
-_KERNELS: dict[int, tuple[Arm, ChainKernel]] = {}
-
-
-def _kernel(arm: Arm) -> ChainKernel:
-    """The scalar kernel of ``arm``, built once per arm object."""
-    hit = _KERNELS.get(id(arm))
-    if hit is None or hit[0] is not arm:
-        hit = (arm, ChainKernel(arm))
-        _KERNELS[id(arm)] = hit
-    return hit[1]
 
 
 @dataclass

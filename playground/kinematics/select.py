@@ -45,6 +45,12 @@ def nearest_representative(arm: Arm, q: np.ndarray, near: np.ndarray) -> np.ndar
     """
     q = np.asarray(q, dtype=float)
     near = np.asarray(near, dtype=float)
+    if q.size <= _SMALL and near.ndim == 1:
+        return _nearest_representative_small(arm, q, near)
+    return _nearest_representative_batched(arm, q, near)
+
+
+def _nearest_representative_batched(arm: Arm, q: np.ndarray, near: np.ndarray) -> np.ndarray:
     two_pi = 2 * math.pi
     base = q + two_pi * np.round((near - q) / two_pi)
     options = base[..., None] + two_pi * np.arange(-2, 3)           # (..., n, 5)
@@ -55,6 +61,30 @@ def nearest_representative(arm: Arm, q: np.ndarray, near: np.ndarray) -> np.ndar
     rank = np.where(inside, dist, dist + 1e9)
     pick = np.argmin(rank, axis=-1)
     return np.take_along_axis(options, pick[..., None], axis=-1)[..., 0]
+
+
+_SMALL = 16  # up to this many angles, plain floats beat numpy's per-call cost
+
+
+def _nearest_representative_small(arm: Arm, q: np.ndarray, near: np.ndarray) -> np.ndarray:
+    """:func:`nearest_representative` in plain floats, for a few poses near one pose."""
+    two_pi = 2 * math.pi
+    lo, hi, c = arm.lower_rad.tolist(), arm.upper_rad.tolist(), near.tolist()
+    rows = []
+    for pose in np.atleast_2d(q).tolist():
+        row = []
+        for a, n, lo_i, hi_i in zip(pose, c, lo, hi):
+            base = a + two_pi * round((n - a) / two_pi)
+            best, best_rank = base, math.inf
+            for k in (-2, -1, 0, 1, 2):     # the same candidates, in the same order
+                o = base + two_pi * k
+                rank = abs(o - n) + (0.0 if lo_i - 1e-9 <= o <= hi_i + 1e-9 else 1e9)
+                if rank < best_rank:
+                    best, best_rank = o, rank
+            row.append(best)
+        rows.append(row)
+    out = np.array(rows)
+    return out if q.ndim == 2 else out[0]
 
 
 def joint_distance(a: np.ndarray, b: np.ndarray) -> float:

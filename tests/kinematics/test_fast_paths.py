@@ -1,0 +1,112 @@
+"""The single-target fast paths (plain floats) against the batched numpy code they stand in for.
+
+Each fast path repeats the batched formulas operation by operation, so the two agree to a few
+ulps; where they could differ (a branch cut, a limit edge), the cases below go looking.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from playground.kinematics import select
+from playground.kinematics.analytic import _two_link, _two_link_one
+from playground.kinematics.arm import PRESETS, get_arm
+from playground.kinematics.jacobian import full_jacobian
+from playground.kinematics.kernel import full_jacobian_one
+from playground.kinematics.metrics import (
+    condition_number,
+    deg_per_mm,
+    manipulability,
+    metrics,
+    rank_tolerance,
+)
+
+L1, L2 = 0.20, 0.15
+
+
+def planar2_cases():
+    rng = np.random.default_rng(7)
+    r = rng.uniform(0.0, 0.40, 300)
+    t = rng.uniform(-np.pi, np.pi, 300)
+    pts = list(zip(r * np.cos(t), r * np.sin(t)))
+    # Full stretch, the inner radius, the negative x axis (atan2 = ±π), the origin.
+    pts += [(0.35, 0.0), (-0.35, 0.0), (0.0, 0.35), (0.05, 0.0), (-0.05, 0.0), (-0.2, 0.0),
+            (-0.2, -0.0), (0.0, 0.0), (1e200, -1e200), (-0.3, 1e-17)]
+    return pts
+
+
+@pytest.mark.parametrize("x, y", planar2_cases())
+def test_two_link_one_equals_the_batched_closed_form(x, y):
+    t1p, t2p, t1n, t2n, _ = _two_link(L1, L2, x, y)
+    down, up = _two_link_one(L1, L2, x, y)
+    # Same operations in the same order; numpy's and libm's atan2 may each be off by an ulp.
+    ulps = 2 * np.spacing(np.pi)
+    np.testing.assert_allclose(down, (t1p[0], t2p[0]), atol=ulps, rtol=0)
+    np.testing.assert_allclose(up, (t1n[0], t2n[0]), atol=ulps, rtol=0)
+    for a in (*down, *up):       # the (−π, π] convention holds on both paths
+        assert -math.pi < a <= math.pi
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_small_nearest_representative_equals_the_batched_one(name):
+    arm = get_arm(name)
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        S = int(rng.integers(1, 3))
+        q = rng.uniform(-3 * np.pi, 3 * np.pi, (S, arm.dof))
+        near = rng.uniform(arm.lower_rad, arm.upper_rad)
+        if q.size > select._SMALL:
+            q = q[:1]
+        got = select._nearest_representative_small(arm, q, near)
+        want = select._nearest_representative_batched(arm, q, near)
+        np.testing.assert_allclose(got, want, atol=1e-12, rtol=0)
+    one = rng.uniform(-3 * np.pi, 3 * np.pi, arm.dof)
+    assert select.nearest_representative(arm, one, arm.home).shape == (arm.dof,)
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_full_jacobian_one_equals_the_batched_one(name):
+    arm = get_arm(name)
+    for q in np.random.default_rng(12).uniform(arm.lower_rad, arm.upper_rad, (30, arm.dof)):
+        np.testing.assert_allclose(full_jacobian_one(arm, q), full_jacobian(arm, q),
+                                   atol=1e-14, rtol=0)
+
+
+def reference_metrics(arm, q):
+    """The batched-kernel formulas: one SVD per Jacobian, numpy's rank rule."""
+    full = full_jacobian(arm, q)
+    jp = full[: arm.position_dim]
+    J = full if arm.task == "pose" else jp
+    sigma = np.linalg.svd(J, compute_uv=False)
+    psig = np.linalg.svd(jp, compute_uv=False)
+    gear = deg_per_mm(np.where(psig <= rank_tolerance(psig[0], jp.shape), 0.0, psig))
+    return dict(sigma=sigma, condition=float(condition_number(sigma, J.shape)),
+                manipulability=float(manipulability(sigma, J.shape)),
+                worst=float(gear[-1]), best=float(gear[0]))
+
+
+def singular_poses(arm):
+    if arm.name.startswith("planar"):
+        return [np.zeros(arm.dof), np.radians([30.0] + [0.0] * (arm.dof - 1))]
+    if arm.name == "desk3":
+        return [np.zeros(3)]                   # elbow straight
+    return [np.zeros(6)]                      # wrist straight (q5 = 0)
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_metrics_single_path_equals_the_batched_formulas(name):
+    arm = get_arm(name)
+    qs = list(np.random.default_rng(13).uniform(arm.lower_rad, arm.upper_rad, (30, arm.dof)))
+    for q in qs + singular_poses(arm):
+        m, ref = metrics(arm, q), reference_metrics(arm, q)
+        np.testing.assert_allclose(m.sigma, ref["sigma"], atol=1e-13, rtol=0)
+        np.testing.assert_allclose(m.manipulability, ref["manipulability"], atol=1e-13, rtol=0)
+        for got, want in ((m.condition, ref["condition"]), (m.deg_per_mm_worst, ref["worst"]),
+                          (m.deg_per_mm_best, ref["best"])):
+            if math.isinf(want):
+                assert math.isinf(got)
+            else:   # ratios of σ: relative agreement, looser as σ_min approaches round-off
+                assert got == pytest.approx(want, rel=1e-9)
