@@ -146,7 +146,8 @@ class ArmVisual:
     def update(self, q) -> None:
         """Turn each joint frame to ``q`` [rad]; frames whose orientation is unchanged send
         nothing. Plain floats: a handful of joints is cheaper than numpy's per-call cost."""
-        for i, (handle, wxyz) in enumerate(zip(self.frames, local_rotations_one(self._origins, self._axes, q))):
+        wxyzs = local_rotations_one(self._origins, self._axes, q)
+        for i, (handle, wxyz) in enumerate(zip(self.frames, wxyzs)):
             if wxyz != self._sent[i]:
                 self._sent[i] = wxyz
                 handle.wxyz = wxyz
