@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import viser
+from viser import _messages
 
 from ..kinematics.arm import Arm
 from ..kinematics.rotations import matrix_to_wxyz
@@ -45,6 +46,25 @@ def put(handle, name: str, value) -> None:
     """
     if getattr(handle, name) != value:
         setattr(handle, name, value)
+
+
+def send_pose(handle, *, wxyz: tuple | None = None, position: tuple | None = None) -> None:
+    """``handle.wxyz = wxyz`` / ``handle.position = position`` for plain tuples of finite floats
+    that the caller has already found to differ from what it sent last.
+
+    viser's own setters spend most of their time in a numpy closeness check; this stores the
+    pose on the node and queues the very message those setters queue (viser 1.1's internals,
+    pinned in pyproject; a test holds both paths to the same wire messages).
+    """
+    impl = handle._impl
+    if impl.removed:
+        raise RuntimeError(f"cannot pose the removed scene node {impl.name!r}")
+    if wxyz is not None:
+        impl.wxyz[:] = wxyz
+        impl.api._queue_scene_message(_messages.SetOrientationMessage(impl.name, wxyz))
+    if position is not None:
+        impl.position[:] = position
+        impl.api._queue_scene_message(_messages.SetPositionMessage(impl.name, position))
 
 
 def frame_names(arm: Arm, prefix: str) -> list[str]:
@@ -150,7 +170,7 @@ class ArmVisual:
         for i, (handle, wxyz) in enumerate(zip(self.frames, wxyzs)):
             if wxyz != self._sent[i]:
                 self._sent[i] = wxyz
-                handle.wxyz = wxyz
+                send_pose(handle, wxyz=wxyz)
 
     def set_visible(self, visible: bool) -> None:
         if visible != self.visible:

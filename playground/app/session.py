@@ -1,16 +1,19 @@
 """One browser tab's playground: its arm, target, settings, scene and panels.
 
-Threading (viser runs plain ``def`` callbacks on a thread pool, possibly out of order): every
-callback only records the newest request in :attr:`Session.settings` and asks the worker to
-look at this session. The worker (:class:`~playground.app.server.Worker`) calls
-:meth:`Session.process`, which solves the newest settings and pushes the whole update inside
-``client.atomic()``. Settings that arrive while a solve runs replace each other; only the
-newest is ever solved, so nothing queues up. Values the worker writes into GUI handles fire
-their callbacks with ``client_id`` None; those are ignored.
+Threading: every callback only records the newest request in :attr:`Session.settings` and
+asks the worker to look at this session. Recording never waits, so the callbacks are coroutines
+on viser's event loop, in the order the browser sent its messages (viser would run plain
+``def`` callbacks on a thread pool, possibly out of order). The worker
+(:class:`~playground.app.server.Worker`) calls :meth:`Session.process`, which solves the
+newest settings and pushes the whole update inside ``client.atomic()``. Settings that arrive
+while a solve runs replace each other; only the newest is ever solved, so nothing queues up.
+Values the worker writes into GUI handles fire their callbacks with ``client_id`` None; those
+are ignored.
 """
 
 from __future__ import annotations
 
+import asyncio
 import math
 import threading
 import time
@@ -334,27 +337,26 @@ class Session:
         nodes += [self.target_mark, self.gizmo, self.obstacle, self.obstacle_gizmo]
         self._scene_nodes = nodes
 
-        # Unlike the GUI callbacks, the gizmo's stay plain functions (viser's thread pool):
-        # viser re-broadcasts a gizmo pose right after its callbacks return, under the node's
-        # name, and a coroutine would let the worker's restore of a rejected pose be queued
-        # first and then coalesced away by that broadcast.
-        @self.gizmo.on_update
-        def _(event: viser.TransformControlsEvent) -> None:
-            t = event.target
-            if not _finite_pose(t.position, t.wxyz):
-                self.request(rejected=_rejected_text("target", t.position, t.wxyz))
-                return
-            self.request(target_m=tuple(float(v) for v in t.position),
-                         target_wxyz=tuple(float(v) for v in t.wxyz), self_motion_rad=0.0,
-                         rejected="")
+        # Like the GUI callbacks, the gizmo's only record, so they run on viser's event loop
+        # (no thread-pool hop for each of the 20 updates a second of every dragging tab).
+        # viser re-broadcasts a gizmo's pose right after its callbacks return, under the node's
+        # name; a rejected pose is therefore recorded one loop turn later (call_soon), so the
+        # worker's restore is queued after that broadcast and is not coalesced away by it.
+        def on_pose(handle, what: str, record) -> None:
+            @handle.on_update
+            async def _(event: viser.TransformControlsEvent) -> None:
+                t = event.target
+                if not _finite_pose(t.position, t.wxyz):
+                    text = _rejected_text(what, t.position, t.wxyz)
+                    asyncio.get_running_loop().call_soon(lambda: self.request(rejected=text))
+                    return
+                self.request(rejected="", **record(t))
 
-        @self.obstacle_gizmo.on_update
-        def _(event: viser.TransformControlsEvent) -> None:
-            t = event.target
-            if not _finite_pose(t.position, t.wxyz):
-                self.request(rejected=_rejected_text("obstacle", t.position, t.wxyz))
-                return
-            self.request(obstacle_m=tuple(float(v) for v in t.position), rejected="")
+        on_pose(self.gizmo, "target", lambda t: dict(
+            target_m=tuple(float(v) for v in t.position),
+            target_wxyz=tuple(float(v) for v in t.wxyz), self_motion_rad=0.0))
+        on_pose(self.obstacle_gizmo, "obstacle", lambda t: dict(
+            obstacle_m=tuple(float(v) for v in t.position)))
 
         self.extras.on_arm(arm)
         if self.mirror_panel is not None:
@@ -570,7 +572,10 @@ class Session:
         if far > DISPLAY_LIMIT_M:  # float32 on the wire: keep absurd targets drawable
             target = target / far * DISPLAY_LIMIT_M
         ok = result.converged
-        self.target_mark.position = tuple(target.tolist())
+        mark = tuple(target.tolist())
+        if mark != self._sent.get("mark"):
+            self._sent["mark"] = mark
+            sc.send_pose(self.target_mark, position=mark)
         # Only what changed goes out: every property set costs a message or a comparison.
         self._set_once("mark_ok", ok, lambda: setattr(
             self.target_mark, "color", sc.TARGET_OK if ok else sc.TARGET_BAD))
@@ -620,8 +625,9 @@ class Session:
 
     def _push_plots(self, m, result: IKResult) -> None:
         t = time.perf_counter() - self._t0
-        self._hist.append((t, m.sigma[0], m.sigma[1] if len(m.sigma) > 1 else 0.0,
-                           m.manipulability))
+        sigma = m.sigma.tolist()
+        self._hist.append((t, sigma[0], sigma[1] if len(sigma) > 1 else 0.0,
+                           float(m.manipulability)))
         while self._hist and self._hist[0][0] < t - PLOT_SECONDS:
             self._hist.popleft()
         # The plot re-sends its whole window each time: 10 Hz is smooth enough to watch.

@@ -42,3 +42,46 @@ def test_put_assigns_only_a_changed_value():
     put(h, "content", "b")
     put(h, "content", "a")
     assert h.sets == ["b", "a"]
+
+
+def test_send_pose_puts_the_same_messages_on_the_wire_as_viser_setters():
+    import time
+
+    import viser
+
+    from playground.app.scene import send_pose
+
+    from .wsclient import FakeBrowser
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        with FakeBrowser(server.get_port()) as b:
+            deadline = time.monotonic() + 10
+            while not server.get_clients() and time.monotonic() < deadline:
+                time.sleep(0.02)
+            client = next(iter(server.get_clients().values()))
+            a = client.scene.add_frame("/a", show_axes=False)
+            c = client.scene.add_frame("/c", show_axes=False)
+            wxyz, position = (0.8, 0.6, 0.0, 0.0), (0.1, -0.2, 0.3)
+            mark = b.mark()
+            with client.atomic():
+                a.wxyz, a.position = wxyz, position            # viser's own setters
+                send_pose(c, wxyz=wxyz, position=position)     # the direct path
+            client.flush()
+            b.wait_for(lambda: len([e for e in b.c.log[mark:]
+                                    if e.msg.get("type") == "SetPositionMessage"]) >= 2,
+                       5.0, "both poses")
+            got = {}
+            for m in b.messages(mark):
+                if m.get("type") in ("SetOrientationMessage", "SetPositionMessage"):
+                    got.setdefault(m["name"], []).append({k: v for k, v in m.items()
+                                                          if k != "name"})
+            assert got["/a"] == got["/c"] and len(got["/c"]) == 2
+            np.testing.assert_array_equal(c.wxyz, wxyz)       # the handle reads it back
+            np.testing.assert_array_equal(c.position, position)
+            np.testing.assert_allclose(b.node("/c").wxyz, wxyz)
+            c.remove()
+            with pytest.raises(RuntimeError, match="removed"):
+                send_pose(c, wxyz=wxyz)
+    finally:
+        server.stop()
