@@ -14,6 +14,8 @@ are ignored.
 from __future__ import annotations
 
 import asyncio
+import functools
+import itertools
 import math
 import threading
 import time
@@ -463,9 +465,7 @@ class Session:
         if s.objective != "none" and arm.dof > arm.position_dim and arm.task != "pose":
             objective = NullSpaceObjective(s.objective, gain=s.gain,
                                            obstacle_m=s.obstacle_m[: arm.position_dim])
-        opts = SolverOptions(solver=solver if solver != "analytic" else "adaptive",
-                             lam=s.lam, lam_max=max(s.lam, 1e-6), tol_m=s.tol_m,
-                             max_iter=s.max_iter, max_step_rad=0.5, restarts=2)
+        opts = _options(solver, s.lam, s.tol_m, s.max_iter)
         try:
             result = solve(arm, position, rotation, solver=solver, q0=start, branch=s.branch,
                            options=opts, objective=objective, history=solver != "analytic")
@@ -633,8 +633,9 @@ class Session:
         # The plot re-sends its whole window each time: 10 Hz is smooth enough to watch.
         if len(self._hist) >= 2 and t - self._plot_sent >= PLOT_PERIOD_S:
             self._plot_sent = t
-            cols = np.array(self._hist).T
-            self.sigma_plot.data = tuple(np.ascontiguousarray(c) for c in cols)
+            flat = np.fromiter(itertools.chain.from_iterable(self._hist), float,
+                               4 * len(self._hist))
+            self.sigma_plot.data = tuple(np.ascontiguousarray(flat[k::4]) for k in range(4))
         if result.history:
             err = np.maximum([h.error_m * 1000 for h in result.history], 1e-9)
             k = np.arange(len(err), dtype=float)
@@ -721,6 +722,14 @@ def _boolean(v):
 def _wrap_one(a: float) -> float:
     """An angle difference wrapped to [−π, π)."""
     return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@functools.lru_cache(maxsize=64)
+def _options(solver: str, lam: float, tol_m: float, max_iter: int) -> SolverOptions:
+    """The playground's solver options for these controls (built and checked once each)."""
+    return SolverOptions(solver=solver if solver != "analytic" else "adaptive", lam=lam,
+                         lam_max=max(lam, 1e-6), tol_m=tol_m, max_iter=max_iter,
+                         max_step_rad=0.5, restarts=2)
 
 
 def _last_lambda(result: IKResult) -> float | None:

@@ -457,12 +457,44 @@ def shift_into_limits(arm: Arm, q, tol_rad: float = 1e-9):
         True where every joint is inside its limits (to ``tol_rad``).
     """
     q = np.asarray(q, dtype=float)
+    if q.size <= _SMALL:
+        return _shift_into_limits_small(arm, q, tol_rad)
+    return _shift_into_limits_batched(arm, q, tol_rad)
+
+
+def _shift_into_limits_batched(arm: Arm, q: np.ndarray, tol_rad: float):
     lo, hi = arm.lower_rad - tol_rad, arm.upper_rad + tol_rad
     up = q + TWO_PI * np.ceil((lo - q) / TWO_PI)        # lowest representative ≥ lo
     down = q + TWO_PI * np.floor((hi - q) / TWO_PI)     # highest representative ≤ hi
     cand = np.where(q < lo, up, np.where(q > hi, down, q))
     fits = (cand >= lo) & (cand <= hi)
     return np.where(fits, cand, q), np.all(fits, axis=-1)
+
+
+_SMALL = 64  # up to this many angles (8 solutions of 6 joints), plain floats are faster
+
+
+def _shift_into_limits_small(arm: Arm, q: np.ndarray, tol_rad: float):
+    """:func:`shift_into_limits` in plain floats: the same steps, one angle at a time."""
+    lo = [v - tol_rad for v in arm.lower_rad.tolist()]
+    hi = [v + tol_rad for v in arm.upper_rad.tolist()]
+    rows, within = [], []
+    for pose in q.reshape(-1, q.shape[-1]).tolist():
+        row, fits_all = [], True
+        for a, lo_i, hi_i in zip(pose, lo, hi):
+            if a < lo_i:
+                cand = a + TWO_PI * math.ceil((lo_i - a) / TWO_PI)
+            elif a > hi_i:
+                cand = a + TWO_PI * math.floor((hi_i - a) / TWO_PI)
+            else:
+                cand = a
+            fits = lo_i <= cand <= hi_i
+            row.append(cand if fits else a)
+            fits_all = fits_all and fits
+        rows.append(row)
+        within.append(fits_all)
+    return (np.array(rows, dtype=float).reshape(q.shape),
+            np.array(within).reshape(q.shape[:-1])[()])
 
 
 @dataclass(frozen=True, eq=False)   # eq on arrays is ambiguous; compare .q explicitly

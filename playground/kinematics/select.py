@@ -109,14 +109,18 @@ def choose(arm: Arm, solutions: list[HasBranch], current: np.ndarray | None = No
     if not solutions:
         return None
     reps = nearest_representative(arm, np.array([s.q for s in solutions]), current)
-    ok = arm.within_limits(reps)
-    if prefer != "nearest":
-        ok &= np.array([_matches(s.branch, prefer) for s in solutions])
-    if not np.any(ok):
-        return None
-    dist = np.where(ok, np.linalg.norm(reps - current, axis=-1), np.inf)
-    i = int(np.argmin(dist))  # ties go to the first listed branch
-    return Candidate(solutions[i].branch, reps[i])
+    # A few solutions of a few joints: plain floats (this runs on every interactive solve).
+    lo, hi, cur = arm.lower_rad.tolist(), arm.upper_rad.tolist(), current.tolist()
+    best, best_dist = None, math.inf
+    for i, (sol, rep) in enumerate(zip(solutions, reps.tolist())):
+        if prefer != "nearest" and not _matches(sol.branch, prefer):
+            continue
+        if not all(a - 1e-9 <= v <= b + 1e-9 for v, a, b in zip(rep, lo, hi)):
+            continue
+        dist = math.dist(rep, cur)
+        if dist < best_dist:  # ties go to the first listed branch
+            best, best_dist = i, dist
+    return None if best is None else Candidate(solutions[best].branch, reps[best])
 
 
 def _matches(branch: str, prefer: str) -> bool:

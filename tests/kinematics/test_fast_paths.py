@@ -110,3 +110,23 @@ def test_metrics_single_path_equals_the_batched_formulas(name):
                 assert math.isinf(got)
             else:   # ratios of σ: relative agreement, looser as σ_min approaches round-off
                 assert got == pytest.approx(want, rel=1e-9)
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_small_shift_into_limits_equals_the_batched_one(name):
+    from playground.kinematics.analytic import (
+        _shift_into_limits_batched,
+        _shift_into_limits_small,
+    )
+
+    arm = get_arm(name)
+    rng = np.random.default_rng(14)
+    edges = np.stack([arm.lower_rad, arm.upper_rad, arm.lower_rad - 2 * np.pi,
+                      arm.upper_rad + 2 * np.pi, arm.lower_rad - 1e-10, arm.upper_rad + 3e-9])
+    for q in [rng.uniform(-4 * np.pi, 4 * np.pi, (8, arm.dof)), edges,
+              rng.uniform(-4 * np.pi, 4 * np.pi, arm.dof)]:
+        got, got_ok = _shift_into_limits_small(arm, q, 1e-9)
+        want, want_ok = _shift_into_limits_batched(arm, q, 1e-9)
+        np.testing.assert_array_equal(got, want)      # the same float steps: bit for bit
+        np.testing.assert_array_equal(got_ok, want_ok)
+        assert np.shape(got_ok) == np.shape(want_ok)
