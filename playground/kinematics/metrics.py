@@ -124,7 +124,10 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
     jp = full[: arm.position_dim]
     J = full if task == "pose" else jp
     m, n = J.shape
-    u, psig, _ = np.linalg.svd(jp)
+    if jp.shape[0] == 2:
+        u, psig = _two_row_svd(jp)
+    else:
+        u, psig, _ = np.linalg.svd(jp)
     sigma = psig if J is jp else singular_values(J)
     s_max, s_min = float(sigma[0]), float(sigma[-1])
     condition = math.inf if s_min <= max(m, n) * _EPS * s_max else s_max / s_min
@@ -150,6 +153,28 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
 
 
 _EPS = float(np.finfo(float).eps)
+
+
+def _two_row_svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(U, σ)`` of a 2-row Jacobian in closed form (planar arms; no LAPACK call per update).
+
+    With ``J Jᵀ = [[a, b], [b, c]]``: ``σ1² = (a + c)/2 + √(((a − c)/2)² + b²)``, and
+    ``σ1·σ2 = √det(J Jᵀ) = √(Σ_{i<j} M_ij²)`` over the 2x2 minors ``M_ij`` (Cauchy–Binet), so
+    ``σ2 = √(Σ M_ij²) / σ1`` keeps its accuracy at a singularity, where ``σ1² − σ2²``
+    would cancel. ``U`` turns by ``½·atan2(2b, a − c)``.
+    """
+    r0, r1 = J.tolist()
+    a = math.fsum(x * x for x in r0)
+    c = math.fsum(y * y for y in r1)
+    b = math.fsum(x * y for x, y in zip(r0, r1))
+    n = len(r0)
+    minors2 = math.fsum((r0[i] * r1[j] - r0[j] * r1[i]) ** 2
+                        for i in range(n) for j in range(i + 1, n))
+    s1 = math.sqrt(0.5 * (a + c) + math.hypot(0.5 * (a - c), b))
+    s2 = math.sqrt(minors2) / s1 if s1 > 0 else 0.0
+    t = 0.5 * math.atan2(b, 0.5 * (a - c))
+    ct, st = math.cos(t), math.sin(t)
+    return np.array([[ct, -st], [st, ct]]), np.array([s1, min(s2, s1)])
 
 
 def metric_map(arm: Arm, q: np.ndarray, which: str = "manipulability") -> np.ndarray:

@@ -157,7 +157,9 @@ def test_singularity_table_from_the_library(row):
         assert cond == np.inf and m.condition == np.inf and m.singular
     else:
         assert printed(cond, 1, kappa) and printed(m.condition, 1, kappa) and not m.singular
-    np.testing.assert_allclose(m.sigma, sigma, rtol=1e-15, atol=1e-18)
+    # metrics() takes σ from a closed form: a backward-stable SVD is exact to a few ε·σ1
+    # in every singular value (Weyl), so the two agree to that.
+    np.testing.assert_allclose(m.sigma, sigma, rtol=0, atol=4 * np.finfo(float).eps * sigma[0])
 
 
 def test_singularity_table_from_tables():

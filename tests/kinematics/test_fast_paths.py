@@ -102,6 +102,13 @@ def test_metrics_single_path_equals_the_batched_formulas(name):
     qs = list(np.random.default_rng(13).uniform(arm.lower_rad, arm.upper_rad, (30, arm.dof)))
     for q in qs + singular_poses(arm):
         m, ref = metrics(arm, q), reference_metrics(arm, q)
+        # The ellipse axes: U's columns up to sign, where σ1 and σ2 are apart enough to
+        # define them (LAPACK's and the closed form's U agree to ~ε·σ1/(σ1 − σ2)).
+        jp = full_jacobian(arm, q)[: arm.position_dim]
+        u_ref, s_ref, _ = np.linalg.svd(jp)
+        if s_ref[0] - s_ref[1] > 1e-3 * s_ref[0]:
+            np.testing.assert_allclose(np.abs(np.sum(m.ellipsoid_axes * u_ref, axis=0)), 1.0,
+                                       atol=1e-10)
         np.testing.assert_allclose(m.sigma, ref["sigma"], atol=1e-13, rtol=0)
         np.testing.assert_allclose(m.manipulability, ref["manipulability"], atol=1e-13, rtol=0)
         for got, want in ((m.condition, ref["condition"]), (m.deg_per_mm_worst, ref["worst"]),
