@@ -17,6 +17,7 @@ import asyncio
 import functools
 import itertools
 import math
+import operator
 import threading
 import time
 from collections import deque
@@ -88,8 +89,8 @@ class Settings:
     def but(self, **changes) -> Settings:
         """A copy with some fields changed: ``dataclasses.replace`` without re-running
         ``__init__`` (this runs for every gizmo event of every tab)."""
-        unknown = changes.keys() - _SETTINGS_FIELDS
-        if unknown:
+        if not _SETTINGS_FIELDS.issuperset(changes):
+            unknown = changes.keys() - _SETTINGS_FIELDS
             raise TypeError(f"Settings has no field(s) {', '.join(sorted(unknown))}")
         new = object.__new__(Settings)
         new.__dict__.update(self.__dict__)
@@ -102,6 +103,10 @@ _SETTINGS_FIELDS = frozenset(f.name for f in fields(Settings))
 VIEW_ONLY = dict(self_motion_rad=0.0, show_ghosts=True, show_ellipse=True, rejected="", tick=0,
                  lesson="", lesson_seq=0, replay=False, replay_k=0, compare=False,
                  map_metric="off", recording=False, mirror_tick=0)
+_ORDERED_FIELDS = tuple(f.name for f in fields(Settings))
+solve_key = operator.attrgetter(*(f for f in _ORDERED_FIELDS if f not in VIEW_ONLY))
+"""The settings a solve depends on, as a tuple (cheap to compare on every update)."""
+_all_but_mirror = operator.attrgetter(*(f for f in _ORDERED_FIELDS if f != "mirror_tick"))
 
 
 def home_settings(arm: Arm, **changes) -> Settings:
@@ -142,7 +147,8 @@ class Session:
         self._noted: dict = {}
         self._sent: dict = {}   # last values of rarely-changing scene properties
         self._base: IKResult | None = None   # the last solve, before any self-motion swing
-        self._last_key: Settings | None = None
+        self._last_key: tuple | None = None   # solve_key() of the last solve
+        self._last_target: tuple | None = None
         self._t0 = time.perf_counter()
         self._hist: deque = deque(maxlen=400)
         self._plot_sent = -1.0
@@ -376,7 +382,7 @@ class Session:
         if version == self.solved_version:
             return
         if self._last_settings is not None and \
-                s.but(mirror_tick=0) == self._last_settings.but(mirror_tick=0):
+                _all_but_mirror(s) == _all_but_mirror(self._last_settings):
             # Only the mirror's state moved on: redraw its panel, nothing else.
             if self.mirror_panel is not None:
                 with self.client.atomic():
@@ -394,8 +400,8 @@ class Session:
         arm = self.arm
         q_prev = self.q.copy()
         t0 = time.perf_counter()
-        key = s.but(**VIEW_ONLY)  # what needs a new solve
-        target_moved = key.target_m != getattr(self._last_key, "target_m", None)
+        key = solve_key(s)  # what needs a new solve
+        target_moved = self._last_key is None or s.target_m != self._last_target
         if key == self._last_key and self._base is not None:
             result = self._base  # only the view or the self-motion changed: no new solve
         else:
@@ -406,7 +412,7 @@ class Session:
             if target_moved:
                 self._zero_self_motion()
         new_solve = result is not self._base
-        self._base, self._last_key = result, key
+        self._base, self._last_key, self._last_target = result, key, s.target_m
         result, drift_mm = self._swing(arm, s, result)
         solve_ms = (time.perf_counter() - t0) * 1000
         if s.rejected:

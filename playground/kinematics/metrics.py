@@ -140,7 +140,7 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
         sigma=sigma,
         condition=condition,
         manipulability=0.0 if m > n else math.prod(sigma.tolist()),
-        det=float(np.linalg.det(J)) if m == n else None,
+        det=_det(J) if m == n else None,
         position_sigma=psig,
         ellipsoid_axes=u,
         deg_per_mm_worst=worst,
@@ -153,6 +153,14 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
 
 
 _EPS = float(np.finfo(float).eps)
+
+
+def _det(J: np.ndarray) -> float:
+    """det J of a square Jacobian; the 2x2 one directly."""
+    if J.shape == (2, 2):
+        (a, b), (c, d) = J.tolist()
+        return a * d - b * c
+    return float(np.linalg.det(J))
 
 
 def _two_row_svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

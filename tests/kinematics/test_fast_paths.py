@@ -137,3 +137,17 @@ def test_small_shift_into_limits_equals_the_batched_one(name):
         np.testing.assert_array_equal(got, want)      # the same float steps: bit for bit
         np.testing.assert_array_equal(got_ok, want_ok)
         assert np.shape(got_ok) == np.shape(want_ok)
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_metrics_det_equals_numpy_det(name):
+    arm = get_arm(name)
+    for q in np.random.default_rng(15).uniform(arm.lower_rad, arm.upper_rad, (30, arm.dof)):
+        m = metrics(arm, q)
+        J = full_jacobian(arm, q) if arm.task == "pose" else \
+            full_jacobian(arm, q)[: arm.position_dim]
+        if J.shape[0] != J.shape[1]:
+            assert m.det is None
+            continue
+        # LU and the 2x2 formula each carry a rounding error of a few ε·‖J‖².
+        assert m.det == pytest.approx(np.linalg.det(J), abs=8 * np.finfo(float).eps)
