@@ -13,7 +13,6 @@ are ignored.
 
 from __future__ import annotations
 
-import asyncio
 import functools
 import itertools
 import math
@@ -347,16 +346,17 @@ class Session:
 
         # Like the GUI callbacks, the gizmo's only record, so they run on viser's event loop
         # (no thread-pool hop for each of the 20 updates a second of every dragging tab).
-        # viser re-broadcasts a gizmo's pose right after its callbacks return, under the node's
-        # name; a rejected pose is therefore recorded one loop turn later (call_soon), so the
-        # worker's restore is queued after that broadcast and is not coalesced away by it.
         def on_pose(handle, what: str, record) -> None:
+            # viser echoes a dragged gizmo's pose to the *other* viewers of its scene. This
+            # scene has one viewer, this tab, so the echo would be two messages per drag event
+            # for nobody (and could coalesce away the restore of a rejected pose).
+            handle._impl_aux.sync_cb = None
+
             @handle.on_update
             async def _(event: viser.TransformControlsEvent) -> None:
                 t = event.target
                 if not _finite_pose(t.position, t.wxyz):
-                    text = _rejected_text(what, t.position, t.wxyz)
-                    asyncio.get_running_loop().call_soon(lambda: self.request(rejected=text))
+                    self.request(rejected=_rejected_text(what, t.position, t.wxyz))
                     return
                 self.request(rejected="", **record(t))
 
