@@ -17,8 +17,10 @@ Figures, per N:
   shows up as ``last/first`` well above 1);
 * send lag: how late the client sent its updates against the 20 Hz schedule (p99) — if this is
   large, the client machine, not the server, was the bottleneck;
-* the server's CPU (utime + stime from ``/proc/<pid>/stat`` over the run) and RSS (VmRSS)
-  after the run, and its peak (VmHWM) at the end.
+* the server's CPU (utime + stime from ``/proc/<pid>/stat``) and the fake tabs' CPU (this
+  process), each as a share of one core over the whole drive; on a 2-core machine the two
+  compete, so ``tabs CPU`` near 100 % means the load generator itself was saturated;
+* the server's RSS (VmRSS) after the run, and its peak (VmHWM) at the end.
 
 Usage::
 
@@ -145,7 +147,9 @@ class RunResult:
     samples: list[Sample]       # exact: a readout of the very target sent
     fresh: list[Sample]         # every send: until a readout of it or of a newer one arrived
     send_lag_s: list[float]     # lateness of each measured send against the schedule
-    cpu_s: float
+    cpu_s: float                # the server's CPU time over the whole drive (warm-up included)
+    client_cpu_s: float         # this process's (the N fake tabs') CPU time over the same
+    wall_s: float               # the wall time those two were measured over
     rss_before_mb: float
     rss_after_mb: float
 
@@ -221,7 +225,7 @@ async def run_n(server: ServerProcess, n: int, duration: float, rate: float,
         await asyncio.wait_for(tab.first.wait(), 15)
     await asyncio.sleep(0.5)
     rss_before = server.rss_mb()
-    cpu0 = proc_cpu_s(server.pid)
+    cpu0, client0, wall0 = proc_cpu_s(server.pid), time.process_time(), time.perf_counter()
     lags: list[tuple[float, float]] = []
     t0 = time.perf_counter() + 0.2
     # Stagger the tabs across one period, as independent users would be.
@@ -230,6 +234,7 @@ async def run_n(server: ServerProcess, n: int, duration: float, rate: float,
     await asyncio.gather(*(drive(tab, s, total, rate, lags) for tab, s in zip(tabs, starts)))
     await asyncio.sleep(1.0)             # let the last answers arrive
     cpu = proc_cpu_s(server.pid) - cpu0
+    client_cpu, wall = time.process_time() - client0, time.perf_counter() - wall0
     t_measure = t0 + warmup
     exact, fresh = [], []
     for tab in tabs:
@@ -242,7 +247,7 @@ async def run_n(server: ServerProcess, n: int, duration: float, rate: float,
         await tab.client.close()
     await asyncio.sleep(0.5)
     return RunResult(n, duration, len(measured), readouts, exact, fresh, measured, cpu,
-                     rss_before, server.rss_mb())
+                     client_cpu, wall, rss_before, server.rss_mb())
 
 
 # --- report ------------------------------------------------------------------------------------
@@ -261,13 +266,13 @@ def row(r: RunResult) -> dict:
     fresh = np.array([s.latency_s for s in r.fresh]) * 1000
     return {
         "N": r.n, "s": r.duration_s, "sent": r.sent, "answered": len(r.samples) / max(r.sent, 1),
-        "rps": r.readouts / max(r.n, 1) / (r.duration_s + 1.0),   # per tab, warm-up included
+        "rps": r.readouts / max(r.n, 1) / r.wall_s,   # per tab, over the whole drive
         "p50": pct(lat, 50), "p95": pct(lat, 95), "p99": pct(lat, 99),
         "max": float(lat.max()) if len(lat) else float("nan"),
         "fresh50": pct(fresh, 50), "fresh99": pct(fresh, 99),
         "first": first, "last": last, "growth": last / first if first else float("nan"),
         "lag99": pct(np.array(r.send_lag_s) * 1000, 99),
-        "cpu": r.cpu_s / (r.duration_s + 1.0) * 100,
+        "cpu": r.cpu_s / r.wall_s * 100, "client": r.client_cpu_s / r.wall_s * 100,
         "rss0": r.rss_before_mb, "rss1": r.rss_after_mb,
     }
 
@@ -280,7 +285,8 @@ COLUMNS = (  # header, width, format, key
     ("fresh p50", 9, "{:>9.1f}", "fresh50"), ("fresh p99", 9, "{:>9.1f}", "fresh99"),
     ("p50 1st⅓", 8, "{:>8.1f}", "first"), ("p50 last⅓", 9, "{:>9.1f}", "last"),
     ("last/1st", 8, "{:>8.2f}", "growth"), ("send lag p99", 12, "{:>12.1f}", "lag99"),
-    ("srv CPU", 7, "{:>6.0f}%", "cpu"), ("RSS MB", 11, "{:>11}", "rss"),
+    ("srv CPU", 7, "{:>6.0f}%", "cpu"), ("tabs CPU", 8, "{:>7.0f}%", "client"),
+    ("RSS MB", 11, "{:>11}", "rss"),
 )
 
 

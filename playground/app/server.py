@@ -19,6 +19,7 @@ from ..kinematics.arm import PRESETS, get_arm, register_arm
 from .session import Session
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+SWITCH_INTERVAL_S = 0.001
 
 
 class LocalOnlyViserServer(viser.ViserServer):
@@ -164,6 +165,10 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
         print(f"ik-playground: WARNING: binding {host}: anyone who can reach port {port} can "
               f"steer the arm (and, with a hardware mirror, the servos). There is no login.",
               file=sys.stderr)
+    # The solver thread and viser's event loop share the GIL. Python hands it over every 5 ms
+    # by default, so a drag event could wait that long just to be read; 1 ms keeps a busy
+    # worker from holding up the event loop (and the readouts it sends) for long.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = Playground(host, port, arm_name, urdf, tip_link, mirror, calibration, mirror_device)
     if mirror is not None:
         print(f"ik-playground: mirroring {app.arm_name} to {mirror} ({mirror_device}); the "
