@@ -97,12 +97,12 @@ class Settings:
         return new
 
 
-_SETTINGS_FIELDS = frozenset(f.name for f in fields(Settings))
+_ORDERED_FIELDS = tuple(f.name for f in fields(Settings))
+_SETTINGS_FIELDS = frozenset(_ORDERED_FIELDS)
 # Settings that only change what is drawn: changing them never re-solves.
 VIEW_ONLY = dict(self_motion_rad=0.0, show_ghosts=True, show_ellipse=True, rejected="", tick=0,
                  lesson="", lesson_seq=0, replay=False, replay_k=0, compare=False,
                  map_metric="off", recording=False, mirror_tick=0)
-_ORDERED_FIELDS = tuple(f.name for f in fields(Settings))
 solve_key = operator.attrgetter(*(f for f in _ORDERED_FIELDS if f not in VIEW_ONLY))
 """The settings a solve depends on, as a tuple (cheap to compare on every update)."""
 _all_but_mirror = operator.attrgetter(*(f for f in _ORDERED_FIELDS if f != "mirror_tick"))

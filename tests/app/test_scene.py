@@ -85,3 +85,18 @@ def test_send_pose_puts_the_same_messages_on_the_wire_as_viser_setters():
                 send_pose(c, wxyz=wxyz)
     finally:
         server.stop()
+
+
+def test_settings_but_is_replace_and_refuses_unknown_fields():
+    from dataclasses import replace
+
+    from playground.app.session import Settings, home_settings, solve_key
+
+    s = home_settings(get_arm("planar2"))
+    changed = s.but(lam=0.02, target_m=(0.1, 0.2, 0.0))
+    assert changed == replace(s, lam=0.02, target_m=(0.1, 0.2, 0.0))
+    assert s.lam != 0.02 and isinstance(changed, Settings)
+    assert solve_key(changed) != solve_key(s)
+    assert solve_key(s.but(show_ghosts=False, tick=3)) == solve_key(s)   # view-only fields
+    with pytest.raises(TypeError, match="no field"):
+        s.but(lamda=0.02)
