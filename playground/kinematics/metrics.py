@@ -124,7 +124,7 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
     jp = full[: arm.position_dim]
     J = full if task == "pose" else jp
     m, n = J.shape
-    if jp.shape[0] == 2:
+    if jp.shape[0] == 2 and n >= 2:
         u, psig = _two_row_svd(jp)
     else:
         u, psig, _ = np.linalg.svd(jp)
