@@ -25,6 +25,7 @@ from playground.kinematics.arm import ARM6_A3_M, ARM6_D4_M, get_arm
 from playground.kinematics.errors import InvalidInput, UnreachableTarget
 from playground.kinematics.fk import fk_pose, fk_position
 from playground.kinematics.jacobian import full_jacobian, position_jacobian
+from playground.kinematics.rotations import wxyz_to_matrix
 from playground.kinematics.workspace import REACH_TOL_M, reach_of
 
 L1, L2 = 0.20, 0.15
@@ -38,15 +39,6 @@ def wrapped(a):
 
 def in_half_open_pi(q) -> bool:
     return bool(np.all((q > -np.pi) & (q <= np.pi)))
-
-
-def rotation_from_quaternion(wxyz) -> np.ndarray:
-    w, x, y, z = np.asarray(wxyz, dtype=float) / np.linalg.norm(wxyz)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
 
 
 def distinct_count(qs: np.ndarray, tol: float = 1e-6) -> int:
@@ -414,7 +406,7 @@ def test_desk3_always_finite(x, y, z):
            lambda v: float(np.linalg.norm(v)) > 1e-3))
 def test_arm6_always_finite(x, y, z, quat):
     arm = get_arm("arm6")
-    R = rotation_from_quaternion(quat)
+    R = wxyz_to_matrix(quat)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = R, (x, y, z)
     qs, valid = arm6_ik(arm, T)
