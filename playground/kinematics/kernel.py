@@ -43,8 +43,9 @@ class ChainKernel:
         for j in arm.joints:
             axis = tuple(float(a) for a in j.axis)
             kind = _AXES.get(axis, "general")
+            sign = -1.0 if kind[0] == "-" else 1.0
             self.joints.append((tuple(float(v) for v in j.origin[:3, 3]),
-                                _mat_cols(j.origin[:3, :3]), kind, axis))
+                                _mat_cols(j.origin[:3, :3]), kind.lstrip("-"), sign, axis))
         self.tool_p = tuple(float(v) for v in arm.tool[:3, 3])
         self.tool_R = _mat_cols(arm.tool[:3, :3])
 
@@ -52,31 +53,30 @@ class ChainKernel:
         cx, cy, cz = (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)
         p = (0.0, 0.0, 0.0)
         points, axes = [], []
-        for (po, ro, kind, axis), qi in zip(self.joints, q):
-            d = _apply(cx, cy, cz, po)
-            p = (p[0] + d[0], p[1] + d[1], p[2] + d[2])
+        for (po, ro, kind, sign, axis), qi in zip(self.joints, q):
+            x, y, w = po
+            p = (p[0] + cx[0] * x + cy[0] * y + cz[0] * w,
+                 p[1] + cx[1] * x + cy[1] * y + cz[1] * w,
+                 p[2] + cx[2] * x + cy[2] * y + cz[2] * w)
             if ro is not None:
                 cx, cy, cz = _apply(cx, cy, cz, ro[0]), _apply(cx, cy, cz, ro[1]), \
                     _apply(cx, cy, cz, ro[2])
-            c, s = math.cos(qi), math.sin(qi)
-            if kind[0] == "-":
-                s = -s
-                kind = kind[1]
-                sign = -1.0
-            else:
-                sign = 1.0
+            c, s = math.cos(qi), sign * math.sin(qi)
             if kind == "z":
                 z = (sign * cz[0], sign * cz[1], sign * cz[2])
-                cx, cy = (tuple(c * a + s * b for a, b in zip(cx, cy)),
-                          tuple(c * b - s * a for a, b in zip(cx, cy)))
+                (a0, a1, a2), (b0, b1, b2) = cx, cy
+                cx = (c * a0 + s * b0, c * a1 + s * b1, c * a2 + s * b2)
+                cy = (c * b0 - s * a0, c * b1 - s * a1, c * b2 - s * a2)
             elif kind == "y":
                 z = (sign * cy[0], sign * cy[1], sign * cy[2])
-                cx, cz = (tuple(c * a - s * b for a, b in zip(cx, cz)),
-                          tuple(s * a + c * b for a, b in zip(cx, cz)))
+                (a0, a1, a2), (b0, b1, b2) = cx, cz
+                cx = (c * a0 - s * b0, c * a1 - s * b1, c * a2 - s * b2)
+                cz = (s * a0 + c * b0, s * a1 + c * b1, s * a2 + c * b2)
             elif kind == "x":
                 z = (sign * cx[0], sign * cx[1], sign * cx[2])
-                cy, cz = (tuple(c * a + s * b for a, b in zip(cy, cz)),
-                          tuple(c * b - s * a for a, b in zip(cy, cz)))
+                (a0, a1, a2), (b0, b1, b2) = cy, cz
+                cy = (c * a0 + s * b0, c * a1 + s * b1, c * a2 + s * b2)
+                cz = (c * b0 - s * a0, c * b1 - s * a1, c * b2 - s * a2)
             else:
                 z = _apply(cx, cy, cz, axis)
                 rot = _rodrigues_cols(axis, qi)

@@ -163,26 +163,31 @@ def _det(J: np.ndarray) -> float:
     return float(np.linalg.det(J))
 
 
-def _two_row_svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(U, σ)`` of a 2-row Jacobian in closed form (planar arms; no LAPACK call per update).
+def two_row_svd(r0, r1) -> tuple[float, float, float, float]:
+    """``(σ1, σ2, cos t, sin t)`` of the 2-row matrix ``[r0; r1]`` in closed form, in floats.
 
     With ``J Jᵀ = [[a, b], [b, c]]``: ``σ1² = (a + c)/2 + √(((a − c)/2)² + b²)``, and
     ``σ1·σ2 = √det(J Jᵀ) = √(Σ_{i<j} M_ij²)`` over the 2x2 minors ``M_ij`` (Cauchy–Binet), so
     ``σ2 = √(Σ M_ij²) / σ1`` keeps its accuracy at a singularity, where ``σ1² − σ2²``
-    would cancel. ``U`` turns by ``½·atan2(2b, a − c)``.
+    would cancel. The left singular vectors are ``(cos t, sin t)`` and ``(−sin t, cos t)``
+    with ``t = ½·atan2(2b, a − c)``. Used for planar arms, with no LAPACK call per update.
     """
-    r0, r1 = J.tolist()
-    a = math.fsum(x * x for x in r0)
-    c = math.fsum(y * y for y in r1)
-    b = math.fsum(x * y for x, y in zip(r0, r1))
+    a = math.fsum([x * x for x in r0])
+    c = math.fsum([y * y for y in r1])
+    b = math.fsum([x * y for x, y in zip(r0, r1)])
     n = len(r0)
-    minors2 = math.fsum((r0[i] * r1[j] - r0[j] * r1[i]) ** 2
-                        for i in range(n) for j in range(i + 1, n))
+    minors2 = math.fsum([(r0[i] * r1[j] - r0[j] * r1[i]) ** 2
+                         for i in range(n) for j in range(i + 1, n)])
     s1 = math.sqrt(0.5 * (a + c) + math.hypot(0.5 * (a - c), b))
     s2 = math.sqrt(minors2) / s1 if s1 > 0 else 0.0
     t = 0.5 * math.atan2(b, 0.5 * (a - c))
-    ct, st = math.cos(t), math.sin(t)
-    return np.array([[ct, -st], [st, ct]]), np.array([s1, min(s2, s1)])
+    return s1, min(s2, s1), math.cos(t), math.sin(t)
+
+
+def _two_row_svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(U, σ)`` of a 2-row Jacobian, from :func:`two_row_svd`."""
+    s1, s2, ct, st = two_row_svd(*J.tolist())
+    return np.array([[ct, -st], [st, ct]]), np.array([s1, s2])
 
 
 def metric_map(arm: Arm, q: np.ndarray, which: str = "manipulability") -> np.ndarray:

@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from enum import Enum
+from operator import mul
 
 import numpy as np
 
@@ -37,7 +38,7 @@ from .fk import check_finite, check_q, fk_pose, joint_frames
 from .jacobian import jacobian_and_pose, position_jacobian
 from .kernel import kernel_for as _kernel
 from .kernel import rotation_vector_cols
-from .metrics import rank_tolerance
+from .metrics import rank_tolerance, two_row_svd
 from .rotations import rotation_error
 from .workspace import reach_of, safe_norm, unreachable_message, wrist_reach_of
 
@@ -302,10 +303,13 @@ def _step_batch(arm: Arm, J, e, q, opts: SolverOptions, err, objective):
 
     A joint sitting on a limit that the step would push further out is taken out of ``J``
     and the step recomputed, so the other joints make up for it (instead of the clamp
-    silently eating part of the step). Returns ``(Δq, λ², σ_min)``.
+    silently eating part of the step). If the joints still free to move cannot reduce the
+    error even to first order (``‖e − JΔq‖ ≥ 0.999 ‖e‖``, the stall threshold), the iterate
+    is *pinned*: a constrained stationary point on the limits, where every later iteration
+    would repeat this one. Returns ``(Δq, λ², σ_min, pinned)``.
     """
     m, n = J.shape[-2:]
-    if m == 2 and objective is None:  # planar arms: a closed form beats a batched SVD
+    if m == 2 and n >= 2 and objective is None:  # planar arms: a closed form beats an SVD
         u, s = _left_singular_2(J)
         s_min = s[..., -1]
         lam2 = _lam2(opts, s_min, np.abs(np.einsum("...i,...i->...", u[..., :, -1], e)))
@@ -336,16 +340,20 @@ def _finish_step_batch(arm, J, e, q, opts, step, lam2, s_min, resolve):
     """Joint limits (re-solve without the blocked joints) and the step cap, batched."""
     blocked = (((q <= arm.lower_rad + 1e-12) & (step < 0))
                | ((q >= arm.upper_rad - 1e-12) & (step > 0))) & ~_full_turn(arm)
+    pinned = np.zeros(step.shape[:-1], dtype=bool)
     if np.any(blocked):
         rows = np.any(blocked, axis=-1)
         Jb = J[rows] * ~blocked[rows][..., None, :]
-        sub = resolve(Jb, e[rows], lam2[rows])
+        sub = np.where(blocked[rows], 0.0, resolve(Jb, e[rows], lam2[rows]))
         step = step.copy()
-        step[rows] = np.where(blocked[rows], 0.0, sub)
+        step[rows] = sub
+        res = e[rows] - np.einsum("...ij,...j->...i", J[rows], sub)
+        pinned[rows] = (np.einsum("...i,...i->...", res, res)
+                        >= _PINNED_RATIO2 * np.einsum("...i,...i->...", e[rows], e[rows]))
     if opts.max_step_rad is not None:
         peak = np.max(np.abs(step), axis=-1, keepdims=True)
         step = step * np.minimum(1.0, opts.max_step_rad / np.maximum(peak, 1e-300))
-    return step, lam2, s_min
+    return step, lam2, s_min, pinned
 
 
 def _left_singular_2(J):
@@ -390,46 +398,77 @@ def _lam2_one(opts: SolverOptions, s_min: float, e_weak: float) -> float:
     return opts.lam_max**2 * (1.0 - ratio * ratio) * fade
 
 
-def _damped_from_svd_one(u, s, vt, e, lam2):
-    if lam2 > 0:
-        gain = s / (s * s + lam2)
-    else:
-        tol = max(u.shape[0], vt.shape[1]) * _EPS * s[0]
-        gain = np.divide(1.0, s, out=np.zeros_like(s), where=s > tol)
-    return vt.T @ (gain * (u.T @ e))
+def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions):
+    """``(Δq, σ_min, λ²)`` for one target: ``Δq = V diag(σ/(σ² + λ²)) Uᵀ e``, in floats.
 
-
-def _step_one(arm: Arm, J, e, q, opts: SolverOptions, err: float, objective):
-    """:func:`_step_batch` for one target (J (m, n)), lean on numpy calls: the interactive path.
-
-    Returns ``(Δq, λ, σ_min)``.
+    ``rows`` is J as a list of rows. Two rows (planar arms, two or more joints) take the
+    closed form of :func:`two_row_svd`, ``Δq = Jᵀ U diag(1/(σ² + λ²)) Uᵀ e``; other shapes
+    take LAPACK's SVD. Round-off σ (``≤ max(m, n) · ε · σ1``) are dropped when λ = 0.
+    ``lam2`` None applies the solver's damping law, which needs ``σ_min`` and ``u_min``.
     """
-    m, n = J.shape
-    u, s, vt = np.linalg.svd(J, full_matrices=False)
-    s_min = float(s[-1])
-    lam2 = _lam2_one(opts, s_min, abs(float(u[:, -1] @ e)))
-    step = _damped_from_svd_one(u, s, vt, e, lam2)
-    if objective is not None and n > m:
-        tol = max(m, n) * _EPS * s[0]
-        rows = vt[s > tol]
-        z = objective.gain * objective.gradient(arm, q)
-        step = step + z - rows.T @ (rows @ z)
+    m, n = len(rows), len(rows[0])
+    if m == 2 and n >= 2:   # (one joint has one σ, as LAPACK reports it)
+        r0, r1 = rows
+        s1, s2, ct, st = two_row_svd(r0, r1)
+        e0, e1 = e
+        e_weak = abs(ct * e1 - st * e0)
+        if lam2 is None:
+            lam2 = _lam2_one(opts, s2, e_weak)
+        tol = max(m, n) * _EPS * s1
+        g1 = 1.0 / (s1 * s1 + lam2) if (s1 > tol or lam2 > 0) else 0.0
+        g2 = 1.0 / (s2 * s2 + lam2) if (s2 > tol or lam2 > 0) else 0.0
+        w1 = (ct * e0 + st * e1) * g1
+        w2 = (ct * e1 - st * e0) * g2
+        y0, y1 = ct * w1 - st * w2, st * w1 + ct * w2
+        return [a * y0 + b * y1 for a, b in zip(r0, r1)], s2, lam2
+    u, s, vt = np.linalg.svd(np.array(rows), full_matrices=False)
+    ue = (np.array(e) @ u).tolist()
+    sl = s.tolist()
+    s_min = sl[-1]
+    if lam2 is None:
+        lam2 = _lam2_one(opts, s_min, abs(ue[-1]))
+    tol = max(m, n) * _EPS * sl[0]
+    w = [x * (si / (si * si + lam2)) if (si > tol or lam2 > 0) else 0.0
+         for x, si in zip(ue, sl)]
+    return (np.array(w) @ vt).tolist(), s_min, lam2
+
+
+def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objective):
+    """:func:`_step_batch` for one target, in floats (the interactive path).
+
+    Returns ``(Δq, λ, σ_min, pinned)`` with Δq a list; ``pinned`` as in :func:`_step_batch`.
+    """
+    step, s_min, lam2 = _damped_one(rows, e, None, opts)
+    n = len(q)
+    if objective is not None and n > len(rows):
+        J = np.array(rows)
+        _, s, vt = np.linalg.svd(J, full_matrices=False)
+        basis = vt[s > max(J.shape) * _EPS * s[0]]
+        z = objective.gain * objective.gradient(arm, np.array(q))
+        step = (np.array(step) + z - basis.T @ (basis @ z)).tolist()
     lo, hi, wrap = _limits_lists(arm)
-    ql, sl = q.tolist(), step.tolist()
-    blocked = [not wrap[i] and ((ql[i] <= lo[i] + 1e-12 and sl[i] < 0)
-                                or (ql[i] >= hi[i] - 1e-12 and sl[i] > 0)) for i in range(n)]
+    blocked = [not wrap[i] and ((q[i] <= lo[i] + 1e-12 and step[i] < 0)
+                                or (q[i] >= hi[i] - 1e-12 and step[i] > 0)) for i in range(n)]
     if any(blocked):
-        keep = np.array([not b for b in blocked], dtype=float)
-        u, s, vt = np.linalg.svd(J * keep, full_matrices=False)
-        step = _damped_from_svd_one(u, s, vt, e, lam2) * keep
+        # Take the blocked joints out of J and let the others make up for them.
+        sub = [[0.0 if b else v for v, b in zip(row, blocked)] for row in rows]
+        step = _damped_one(sub, e, lam2, opts)[0]
+        step = [0.0 if b else v for v, b in zip(step, blocked)]
+        res = [ei - math.fsum(map(mul, row, step)) for ei, row in zip(e, rows)]
+        pinned = math.fsum([v * v for v in res]) >= _PINNED_RATIO2 * math.fsum([v * v for v in e])
+    else:
+        pinned = False
     if opts.max_step_rad is not None:
-        peak = float(np.max(np.abs(step)))
+        peak = max(map(abs, step))
         if peak > opts.max_step_rad:
-            step = step * (opts.max_step_rad / peak)
-    return step, math.sqrt(lam2), s_min
+            k = opts.max_step_rad / peak
+            step = [v * k for v in step]
+    return step, math.sqrt(lam2), s_min, pinned
 
 
 _EPS = float(np.finfo(float).eps)
+_TURN = 2.0 * math.pi
+_PINNED_RATIO2 = (1.0 - 1e-3) ** 2   # ‖e − JΔq‖² ≥ this · ‖e‖²: no first-order progress
 
 
 def _limits_lists(arm: Arm):
@@ -440,6 +479,20 @@ def _limits_lists(arm: Arm):
     return kern.limits
 
 
+def _keep_in_limits_one(q: list, lo: list, hi: list, wrap: list) -> list:
+    """:func:`_keep_in_limits` for one pose given as a list."""
+    out = list(q)
+    for i, v in enumerate(q):
+        if v < lo[i] or v > hi[i]:
+            out[i] = lo[i] + (v - lo[i]) % _TURN if wrap[i] else min(max(v, lo[i]), hi[i])
+    return out
+
+
+def _within_one(q: list, lo: list, hi: list, tol_rad: float = 1e-9) -> bool:
+    """:meth:`Arm.within_limits` for one pose given as a list."""
+    return all(a - tol_rad <= v <= b + tol_rad for v, a, b in zip(q, lo, hi))
+
+
 def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bool):
     """The single-target loop on the scalar kernel. Returns (q, converged, k, err_p, err_o, hist).
 
@@ -447,25 +500,25 @@ def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bo
     start already within tolerance takes 0 iterations.
     """
     kern = _kernel(arm)
+    lo, hi, wrap = _limits_lists(arm)
     pd = arm.position_dim
     pose = R_t is not None
     if pose:
         t_cols = tuple(tuple(float(v) for v in R_t[:, k]) for k in range(3))
     p_t = [float(v) for v in p_t]
-    best, stall, hist = np.inf, 0, []
-    q = np.asarray(q, dtype=float)
+    best, stall, hist = math.inf, 0, []
+    q = [float(v) for v in q]
     for k in range(opts.max_iter + 1):
-        jv, jw, tip, rcols = kern(q.tolist())
-        e_list = [p_t[i] - tip[i] for i in range(pd)]
-        err_p = math.sqrt(sum(v * v for v in e_list))
+        jv, jw, tip, rcols = kern(q)
+        e = [p_t[i] - tip[i] for i in range(pd)]
+        err_p = math.sqrt(math.fsum([v * v for v in e]))
         err_o = 0.0
+        rows = [list(r) for r in zip(*jv)][:pd]
         if pose:
             e_o = rotation_vector_cols(*t_cols, *rcols)
             err_o = math.sqrt(e_o[0] ** 2 + e_o[1] ** 2 + e_o[2] ** 2)
-            e_list.extend(e_o)
-            J = np.array([a + b for a, b in zip(jv, jw)]).T
-        else:
-            J = np.array(jv)[:, :pd].T
+            e.extend(e_o)
+            rows.extend(list(r) for r in zip(*jw))
         err = err_p + 0.1 * err_o  # 0.1 m per rad: a characteristic length for stall checks
         converged = err_p < opts.tol_m and err_o < opts.tol_rad
         if err < best * (1 - 1e-3):
@@ -475,13 +528,19 @@ def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bo
         best = min(best, err)
         if converged or stall >= opts.stall_iter or k == opts.max_iter:
             if record:
-                s_min = float(np.linalg.svd(J, compute_uv=False)[-1])
-                hist.append(Iterate(q.copy(), err_p, err_o, 0.0, 0.0, s_min))
-            return q, converged, k, err_p, err_o, hist
-        step, lam, s_min = _step_one(arm, J, np.array(e_list), q, opts, err, objective)
+                s_min = float(np.linalg.svd(np.array(rows), compute_uv=False)[-1])
+                hist.append(Iterate(np.array(q), err_p, err_o, 0.0, 0.0, s_min))
+            why = "converged" if converged else ("cap" if k == opts.max_iter else "stalled")
+            return np.array(q), converged, k, err_p, err_o, hist, why
+        step, lam, s_min, pinned = _step_one(arm, rows, e, q, opts, objective)
+        if pinned:
+            if record:
+                hist.append(Iterate(np.array(q), err_p, err_o, lam, 0.0, s_min))
+            return np.array(q), False, k, err_p, err_o, hist, "pinned"
         if record:
-            hist.append(Iterate(q.copy(), err_p, err_o, lam, float(np.linalg.norm(step)), s_min))
-        q = _keep_in_limits(arm, q + step)
+            hist.append(Iterate(np.array(q), err_p, err_o, lam,
+                                math.sqrt(math.fsum([v * v for v in step])), s_min))
+        q = _keep_in_limits_one([a + b for a, b in zip(q, step)], lo, hi, wrap)
     raise AssertionError("unreachable: the loop returns at k == max_iter")
 
 
@@ -528,8 +587,10 @@ def _run(arm: Arm, b: _Batch, opts: SolverOptions, task: str) -> None:
         b.done[idx[stop]] = True
         go = ~stop
         if np.any(go):
-            step, _, _ = _step_batch(arm, J[go], e[go], q[go], opts, err[go], None)
-            b.q[idx[go]] = _keep_in_limits(arm, q[go] + step)
+            step, _, _, pinned = _step_batch(arm, J[go], e[go], q[go], opts, err[go], None)
+            b.done[idx[go][pinned]] = True   # held at a limit: stop here, as solve_numeric
+            move = ~pinned
+            b.q[idx[go][move]] = _keep_in_limits(arm, q[go][move] + step[move])
 
 
 def check_target(arm: Arm, position, rotation) -> tuple[np.ndarray, np.ndarray | None, str]:
@@ -579,22 +640,22 @@ def tool_error(arm: Arm, q: np.ndarray, p: np.ndarray, R: np.ndarray | None) -> 
 
 
 def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg,
-            hit_cap: bool | None = None) -> tuple:
-    """(status, message). ``iters`` is the total over every start; ``hit_cap`` says whether
-    the attempt whose ``q`` is reported stopped at the cap (default: ``iters ≥ max_iter``)."""
-    if hit_cap is None:
-        hit_cap = iters >= opts.max_iter
-    in_limits = arm.within_limits(q)
-    at_limit = np.any((np.abs(q - arm.lower_rad) < 1e-9) | (np.abs(q - arm.upper_rad) < 1e-9),
-                      axis=-1)
+            why: str) -> tuple:
+    """(status, message). ``iters`` is the total over every start; ``why`` says how the
+    attempt whose ``q`` is reported ended: converged, cap, stalled or pinned."""
+    lo, hi, _ = _limits_lists(arm)
+    ql = q.tolist()
+    in_limits = _within_one(ql, lo, hi)
+    at_limit = any(abs(v - a) < 1e-9 or abs(v - b) < 1e-9 for v, a, b in zip(ql, lo, hi))
     if stand_in_msg is not None:
         return Status.UNREACHABLE, stand_in_msg
     if converged and in_limits:
         return Status.CONVERGED, (f"converged in {iters} iterations, error "
-                                  f"{err_p * 1000:.3g} mm" + (f", {np.degrees(err_o):.3g}°"
+                                  f"{err_p * 1000:.3g} mm" + (f", {math.degrees(err_o):.3g}°"
                                                              if err_o else ""))
-    why = f"hit the cap of {opts.max_iter}" if hit_cap else "stopped improving"
-    err_text = f"{err_p * 1000:.3g} mm" + (f" and {np.degrees(err_o):.3g}°" if err_o else "")
+    why = {"cap": f"hit the cap of {opts.max_iter}",
+           "pinned": "was held"}.get(why, "stopped improving")
+    err_text = f"{err_p * 1000:.3g} mm" + (f" and {math.degrees(err_o):.3g}°" if err_o else "")
     if at_limit:
         return Status.JOINT_LIMITS, (f"{opts.solver} {why} against a joint limit after {iters} "
                                      f"iterations; error {err_text}")
@@ -627,24 +688,27 @@ def solve_numeric(arm: Arm, position, rotation=None, q0=None,
     if q_start.ndim != 1:
         raise InvalidInput(f"q0 must be one pose of {arm.dof} angles, got shape {q_start.shape}")
     p_goal, stand_in = closest_target(arm, p, R)
-    starts = [_keep_in_limits(arm, q_start)]
-    if opts.restarts:
-        starts += list(seed_poses(arm, opts.restarts, p_goal, R))
+
+    def starts():
+        yield _keep_in_limits_one(q_start.tolist(), *_limits_lists(arm))
+        if opts.restarts:  # looked up only once the first start has failed
+            yield from seed_poses(arm, opts.restarts, p_goal, R)
+
     total, best = 0, None
-    for start in starts:
+    for start in starts():
         attempt = _solve_one(arm, p_goal, R, start, opts, objective, history)
         total += attempt[2]
-        ok = attempt[1] and bool(arm.within_limits(attempt[0]))
+        ok = attempt[1] and _within_one(attempt[0].tolist(), *_limits_lists(arm)[:2])
         # Keep the best attempt, not the last: a restart that ends worse must not replace it.
         if ok or best is None or attempt[3] + 0.1 * attempt[4] < best[3] + 0.1 * best[4]:
             best = attempt
         if ok:
             break
-    q, converged, iters, _, _, hist = best
-    # Report the error to the target the user asked for, not the stand-in.
-    err_p, err_o = tool_error(arm, q, p, R)
-    status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in,
-                          hit_cap=iters >= opts.max_iter)
+    q, converged, iters, err_p, err_o, hist, why = best
+    if stand_in is not None:
+        # Report the error to the target the user asked for, not the stand-in.
+        err_p, err_o = tool_error(arm, q, p, R)
+    status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in, why=why)
     return IKResult(status=status, q=q, iterations=total, error_m=err_p, error_rad=err_o,
                     message=msg, solver=opts.solver,
                     history=tuple(hist) if history else None, target_m=p)

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import cache
 
 import numpy as np
 
@@ -39,7 +40,13 @@ def default_options(solver: str = DEFAULT_SOLVER, **changes) -> SolverOptions:
     """The playground's tuned options: the textbook iteration plus a 0.5 rad step cap (a trust
     region against wild Newton steps) and 8 nearest-seed restarts for cold starts.
     ``SolverOptions()`` itself is the plain textbook method (no cap, no restarts)."""
-    return replace(SolverOptions(solver=solver, max_step_rad=0.5, restarts=8), **changes)
+    base = _defaults(solver)
+    return replace(base, **changes) if changes else base
+
+
+@cache
+def _defaults(solver: str) -> SolverOptions:
+    return SolverOptions(solver=solver, max_step_rad=0.5, restarts=8)  # frozen: safe to share
 
 
 def solve(arm: Arm, position, rotation=None, *, solver: str = DEFAULT_SOLVER, q0=None,
@@ -54,7 +61,9 @@ def solve(arm: Arm, position, rotation=None, *, solver: str = DEFAULT_SOLVER, q0
     if solver not in ALL_SOLVERS:
         raise InvalidInput(f"unknown solver {solver!r}; expected one of {', '.join(ALL_SOLVERS)}")
     if solver != "analytic":
-        opts = with_options(options or default_options(solver), solver=solver)
+        opts = options or default_options(solver)
+        if opts.solver != solver:
+            opts = with_options(opts, solver=solver)
         return solve_numeric(arm, position, rotation, q0=q0, options=opts,
                              objective=objective, history=history)
     return solve_analytic(arm, position, rotation, q0=q0, branch=branch)

@@ -151,3 +151,73 @@ def test_metrics_det_equals_numpy_det(name):
             continue
         # LU and the 2x2 formula each carry a rounding error of a few ε·‖J‖².
         assert m.det == pytest.approx(np.linalg.det(J), abs=8 * np.finfo(float).eps)
+
+
+def damped_cases():
+    """Jacobian-like matrices: random, nearly singular, rank-deficient, and a zero column."""
+    rng = np.random.default_rng(16)
+    cases = []
+    for m, n in ((2, 1), (2, 2), (2, 3), (3, 3), (3, 4), (6, 6), (6, 5)):
+        for _ in range(6):
+            cases.append(rng.normal(0.0, 0.2, (m, n)))
+        u, _, vt = np.linalg.svd(rng.normal(size=(m, n)), full_matrices=False)
+        k = min(m, n)
+        for s_min in (1e-4, 1e-9, 0.0):          # near, nearer and at a singularity
+            s = np.geomspace(0.3, 0.05, k)
+            s[-1] = s_min
+            cases.append((u * s) @ vt)
+        J = rng.normal(0.0, 0.2, (m, n))
+        J[:, 0] = 0.0                              # a joint taken out (held at a limit)
+        cases.append(J)
+    return cases
+
+
+@pytest.mark.parametrize("lam", [0.0, 0.01])
+@pytest.mark.parametrize("case", range(len(damped_cases())))
+def test_damped_one_equals_the_reference_step(case, lam):
+    from playground.kinematics.numeric import SolverOptions, _damped_one, damped_step
+
+    J = damped_cases()[case]
+    e = np.random.default_rng(case).normal(0.0, 0.01, J.shape[0])
+    step, s_min, lam2 = _damped_one(J.tolist(), e.tolist(), lam * lam, SolverOptions())
+    want = damped_step(J, e, lam)
+    s = np.linalg.svd(J, compute_uv=False)
+    assert lam2 == lam * lam
+    # σ_min: the closed form (2 rows) and LAPACK each err by a few ε·σ1 (Weyl's bound).
+    assert abs(s_min - s[-1]) <= 8 * np.finfo(float).eps * s[0]
+    if lam == 0 and s[-1] <= max(J.shape) * np.finfo(float).eps * s[0] * 1e6:
+        # Within a factor 1e6 of the round-off cut, the two paths may disagree on whether σ_min
+        # is noise, so the pseudoinverse steps are not comparable; damped steps always are.
+        return
+    # The step is Jᵀy with (JJᵀ + λ²I) y = e over the kept singular values (the 2-row form
+    # works on JJᵀ). A backward-stable solve errs in y by a few ε·cond·‖A⁻¹‖·‖e‖, with
+    # A = JJᵀ + λ²I restricted to them, so the step errs by σ1 times that.
+    kept = s[s > max(J.shape) * np.finfo(float).eps * s[0]] if lam == 0 else s
+    if kept.size == 0:
+        np.testing.assert_array_equal(step, 0.0)
+        return
+    a_min = kept[-1] ** 2 + lam * lam
+    cond = (kept[0] ** 2 + lam * lam) / a_min
+    tol = 64 * np.finfo(float).eps * cond * s[0] * np.linalg.norm(e) / a_min
+    np.testing.assert_allclose(step, want, atol=tol, rtol=0)
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
+def test_keep_in_limits_one_equals_the_batched_one(name):
+    from playground.kinematics.numeric import (
+        _keep_in_limits,
+        _keep_in_limits_one,
+        _limits_lists,
+        _within_one,
+    )
+
+    arm = get_arm(name)
+    lo, hi, wrap = _limits_lists(arm)
+    rng = np.random.default_rng(17)
+    edges = [arm.lower_rad, arm.upper_rad, arm.lower_rad - 2 * np.pi, arm.upper_rad + 2 * np.pi,
+             arm.lower_rad - 1e-10, arm.upper_rad + 3e-9, arm.lower_rad - 1e-8]
+    for q in list(rng.uniform(-4 * np.pi, 4 * np.pi, (50, arm.dof))) + edges:
+        got = _keep_in_limits_one(q.tolist(), lo, hi, wrap)
+        np.testing.assert_array_equal(got, _keep_in_limits(arm, q))   # the same float steps
+        assert _within_one(q.tolist(), lo, hi) == bool(arm.within_limits(q))
+        assert _within_one(got, lo, hi)

@@ -246,10 +246,13 @@ def test_nothing_returns_silently_at_a_tiny_cap(name, solver):
                     assert err_p < TOL_M and err_o < TOL_RAD
                 else:
                     # A stall needs stall_iter (12) iterations without progress, more than the
-                    # cap allows: so every start ran to the cap, and the status says so.
+                    # cap allows. So a start either ran to the cap or was held at a joint limit
+                    # (which ends it at once), and the status says which.
                     assert r.status in (Status.NOT_CONVERGED, Status.JOINT_LIMITS)
-                    assert r.iterations == cap * starts
-                    assert f"hit the cap of {cap}" in r.message
+                    assert r.iterations <= cap * starts
+                    if f"hit the cap of {cap}" not in r.message:
+                        assert r.status is Status.JOINT_LIMITS
+                        assert "was held against a joint limit" in r.message
                     with pytest.raises(NotConverged):
                         r.raise_for_status()
                     capped += 1
@@ -257,28 +260,55 @@ def test_nothing_returns_silently_at_a_tiny_cap(name, solver):
 
 
 def test_a_stall_is_reported_as_one():
-    # desk3 target at the base: inside the reach shell, but the shoulder's 0°–180° range keeps
-    # the tool above it. Every solver ends against a joint limit and stops improving.
-    arm = get_arm("desk3")
-    opts = SolverOptions(solver="adaptive")
-    r = solve_numeric(arm, (0.0, 0.0, 0.0), options=opts, history=True)
-    assert r.status is Status.JOINT_LIMITS and not r.converged
+    # The textbook pinv (no step cap, no restarts) on planar2 for a target near the inner
+    # rim: the undamped Newton steps jump about and never settle. Nothing is at a limit
+    # (planar2's joints turn ±180°), so this is a plain stall.
+    arm = get_arm("planar2")
+    opts = SolverOptions(solver="pinv")
+    r = solve_numeric(arm, (-0.034082, 0.087963), options=opts, history=True)
+    assert r.status is Status.NOT_CONVERGED and not r.converged
     assert r.iterations < opts.max_iter and "stopped improving" in r.message
-    assert "against a joint limit" in r.message
     errs = [h.error_m + 0.1 * h.error_rad for h in r.history]
     # The stall rule: each of the last stall_iter iterates failed to beat the best before it
     # by 0.1 %.
     for k in range(len(errs) - opts.stall_iter, len(errs)):
         assert errs[k] >= min(errs[:k]) * (1 - 1e-3)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_a_start_held_at_a_limit_stops_at_once(solver):
+    # desk3 target at the base: inside the reach shell, but the shoulder's 0°–180° range keeps
+    # the tool above it. The iterate ends on the limits at a constrained stationary point,
+    # and the solve stops there instead of waiting out the stall rule.
+    arm = get_arm("desk3")
+    opts = SolverOptions(solver=solver)
+    r = solve_numeric(arm, (0.0, 0.0, 0.0), options=opts, history=True)
+    assert r.status is Status.JOINT_LIMITS and not r.converged
+    assert "was held against a joint limit" in r.message
+    assert len(r.history) - 1 == r.iterations < opts.stall_iter
     assert arm.within_limits(r.q)
+    # Check the stationarity independently (first-order KKT conditions of min ½‖e‖² on the
+    # box): the descent direction g = Jᵀe may only point out of the box at a joint on its
+    # limit. The solver's rule, ‖e − J_f Δq‖ ≥ 0.999 ‖e‖ with Δq = J_f⁺e over the free joints
+    # J_f, bounds the part of e in J_f's range by √(1 − 0.999²)‖e‖ < 0.045 ‖e‖, so for each
+    # free joint |g_i| ≤ 0.045 ‖J‖ ‖e‖.
+    J = position_jacobian(arm, r.q)
+    e = np.zeros(3) - fk_pose(arm, r.q)[:3, 3]
+    g = J.T @ e
+    at_lo = np.abs(r.q - arm.lower_rad) < 1e-9
+    at_hi = np.abs(r.q - arm.upper_rad) < 1e-9
+    held = (at_lo & (g < 0)) | (at_hi & (g > 0))
+    assert held.any()
+    bound = 0.045 * np.linalg.norm(J, 2) * np.linalg.norm(e)
+    assert np.all(np.abs(g[~held]) <= bound)
 
 
 def test_cap_or_stall_is_told_apart_with_restarts():
-    # Every start stalls after a dozen-odd iterations; together they pass the cap of 30. The
-    # message must still say "stopped improving": no single start hit the cap.
+    # Every start ends early (held at a limit) and together they pass the cap of 5. The
+    # message must not say "hit the cap" unless the reported start did.
     arm = get_arm("desk3")
     for solver in SOLVERS:
-        opts = default_options(solver, max_iter=30, restarts=4)
+        opts = default_options(solver, max_iter=5, restarts=4)
         r = solve_numeric(arm, (0.0, 0.0, 0.0), options=opts, history=True)
         assert not r.converged and r.iterations > opts.max_iter
         reported_attempt_iterations = len(r.history) - 1
