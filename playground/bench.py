@@ -6,7 +6,7 @@ pose; *warm* ones from the true configuration perturbed by N(0, 3Â°) per joint â
 interactive case, where the last answer seeds the next. A solve counts as a success when it
 reports ``converged`` with an answer within the limits whose tool pose matches the target
 (checked again here by forward kinematics). Times are wall-clock per call, on whatever machine
-runs this; batched figures solve all targets in one vectorised call.
+runs this; batched figures solve all targets in one vectorised call (the median of three).
 """
 
 from __future__ import annotations
@@ -55,11 +55,13 @@ def _matches(arm: Arm, q: np.ndarray, p: np.ndarray, R) -> np.ndarray:
     return ok & arm.within_limits(q)
 
 
-def _batched_rate(arm: Arm, solver: str, p, R, q0) -> float:
+BATCH_RUNS = 3   # timed batched calls per row; the figure is their median
+
+
+def _batched_call(arm: Arm, solver: str, p, R, q0) -> None:
     if solver == "analytic":
         from .kinematics import analytic
 
-        t = time.perf_counter()
         if arm.name == "planar2":
             l1, l2 = arm.link_lengths_m
             analytic.planar2_ik(l1, l2, p[:, 0], p[:, 1])
@@ -69,10 +71,22 @@ def _batched_rate(arm: Arm, solver: str, p, R, q0) -> float:
             T = np.broadcast_to(np.eye(4), (len(p), 4, 4)).copy()
             T[:, :3, :3], T[:, :3, 3] = R, p
             analytic.arm6_ik(arm, T)
-        return len(p) / (time.perf_counter() - t)
-    t = time.perf_counter()
+        return
     solve_numeric_batch(arm, p, R, q0=q0, options=default_options(solver))
-    return len(p) / (time.perf_counter() - t)
+
+
+def _batched_rate(arm: Arm, solver: str, p, R, q0) -> float:
+    """Targets per second of one batched call over all targets: the median of BATCH_RUNS
+    calls, after a warm-up call on a slice (the first call pays for page faults and caches,
+    which made single-call figures vary by 2x between runs)."""
+    k = min(len(p), 100)
+    _batched_call(arm, solver, p[:k], None if R is None else R[:k], q0[:k])
+    rates = []
+    for _ in range(BATCH_RUNS):
+        t = time.perf_counter()
+        _batched_call(arm, solver, p, R, q0)
+        rates.append(len(p) / (time.perf_counter() - t))
+    return float(np.median(rates))
 
 
 def bench_arm(arm: Arm, solver: str, n: int, seed: int, start: str) -> BenchRow:

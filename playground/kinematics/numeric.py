@@ -19,8 +19,13 @@ which is ``J⁺e`` for λ = 0 and ``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0. Solv
   near a singular target. Defaults: σ0 = 0.04, λ_max = 0.04, Δq_ref = 0.5 rad.
 
 After each step the joints are kept inside their limits (clamped, or wrapped for joints that
-turn a full circle). A solve stops when the error is below tolerance, at the iteration cap, or
-when the error has stopped improving; its :class:`IKResult` always says which.
+turn a full circle). A solve stops when the error is below tolerance, at the iteration cap,
+when the error has stopped improving, or when it is held at a joint limit (no free joint can
+reduce the error); its :class:`IKResult` always says which.
+
+A single solve runs in plain Python floats (the scalar kernel, a closed-form step for two
+rows, LAPACK's SVD otherwise): numpy's per-call cost would dominate such small matrices. The
+batched loop takes the same steps with numpy; tests hold the two to the same iterates.
 """
 
 from __future__ import annotations
