@@ -538,9 +538,9 @@ def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bo
             why = "converged" if converged else ("cap" if k == opts.max_iter else "stalled")
             return np.array(q), converged, k, err_p, err_o, hist, why
         step, lam, s_min, pinned = _step_one(arm, rows, e, q, opts, objective)
-        if pinned:
+        if pinned:   # the last iterate: no step is taken from it
             if record:
-                hist.append(Iterate(np.array(q), err_p, err_o, lam, 0.0, s_min))
+                hist.append(Iterate(np.array(q), err_p, err_o, 0.0, 0.0, s_min))
             return np.array(q), False, k, err_p, err_o, hist, "pinned"
         if record:
             hist.append(Iterate(np.array(q), err_p, err_o, lam,
