@@ -5,9 +5,12 @@ of ``R_target · R(q)ᵀ``) and the task Jacobian ``J = U Σ Vᵀ`` and steps
 
     Δq = V · diag(σ_i / (σ_i² + λ²)) · Uᵀ · e   (+ (I − J⁺J) · z for a null-space objective)
 
-which is ``J⁺e`` for λ = 0 and ``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0. Solvers differ only in λ:
+which is ``J⁺e`` for λ = 0 and ``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0. Singular values at round-off
+level (``≤ max(m, n) · ε · σ1``, ``numpy.linalg.pinv``'s rule) count as zero for every solver:
+their singular vectors are noise, which a tiny λ would otherwise amplify by 1/λ². Solvers
+differ only in λ:
 
-* ``pinv`` — λ = 0 (singular values at round-off level are dropped, as ``numpy.linalg.pinv``);
+* ``pinv`` — λ = 0;
 * ``dls`` — a fixed λ [m];
 * ``adaptive`` — variable damping: λ = 0 while ``σ_min ≥ σ0``; below it
   ``λ² = λ_max² · (1 − (σ_min/σ0)²) · clip(|u_minᵀe| / (σ_min · Δq_ref) − 1, 0, 1)``. The first
@@ -207,7 +210,7 @@ class IKResult:
 
 
 def damped_step(J: np.ndarray, e: np.ndarray, lam: float = 0.0) -> np.ndarray:
-    """``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0, ``J⁺e`` for λ = 0 (round-off singular values dropped)."""
+    """``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0, ``J⁺e`` for λ = 0 (round-off singular values as zero)."""
     J = np.asarray(J, dtype=float)
     u, s, vt = np.linalg.svd(J, full_matrices=False)
     tol = rank_tolerance(s[..., :1], J.shape[-2:])
@@ -215,9 +218,9 @@ def damped_step(J: np.ndarray, e: np.ndarray, lam: float = 0.0) -> np.ndarray:
 
 
 def _step_from_svd(u, s, vt, tol, e, lam2):
-    """``V · diag(σ/(σ² + λ²)) · Uᵀ e``, dropping round-off σ when λ = 0."""
+    """``V · diag(σ/(σ² + λ²)) · Uᵀ e``, with round-off σ as zero."""
     lam2 = np.asarray(lam2)[..., None]
-    keep = (s > tol) | (lam2 > 0)
+    keep = s > tol
     with np.errstate(divide="ignore", invalid="ignore"):
         gain = np.where(keep, s / np.where(keep, s * s + lam2, 1.0), 0.0)
     ue = np.einsum("...ji,...j->...i", u, e)
@@ -308,10 +311,12 @@ def _step_batch(arm: Arm, J, e, q, opts: SolverOptions, err, objective):
 
     A joint sitting on a limit that the step would push further out is taken out of ``J``
     and the step recomputed, so the other joints make up for it (instead of the clamp
-    silently eating part of the step). If the joints still free to move cannot reduce the
-    error even to first order (``‖e − JΔq‖ ≥ 0.999 ‖e‖``, the stall threshold), the iterate
-    is *pinned*: a constrained stationary point on the limits, where every later iteration
-    would repeat this one. Returns ``(Δq, λ², σ_min, pinned)``.
+    silently eating part of the step). If, with joints blocked, the step predicts less
+    progress than the stall rule asks for (``‖W(e − JΔq)‖ ≥ 0.999 ‖We‖``, W weighting
+    rotation rows by 0.1 m/rad as the stall rule does), the iterate is *pinned*: held at the
+    limits with at best a crawl left (for pinv, a first-order stationary point of the limited
+    problem). The start ends there instead of waiting out the stall rule.
+    Returns ``(Δq, λ², σ_min, pinned)``.
     """
     m, n = J.shape[-2:]
     if m == 2 and n >= 2 and objective is None:  # planar arms: a closed form beats an SVD
@@ -352,9 +357,11 @@ def _finish_step_batch(arm, J, e, q, opts, step, lam2, s_min, resolve):
         sub = np.where(blocked[rows], 0.0, resolve(Jb, e[rows], lam2[rows]))
         step = step.copy()
         step[rows] = sub
-        res = e[rows] - np.einsum("...ij,...j->...i", J[rows], sub)
+        w = _row_weights(J.shape[-2])
+        res = (e[rows] - np.einsum("...ij,...j->...i", J[rows], sub)) * w
+        we = e[rows] * w
         pinned[rows] = (np.einsum("...i,...i->...", res, res)
-                        >= _PINNED_RATIO2 * np.einsum("...i,...i->...", e[rows], e[rows]))
+                        >= _PINNED_RATIO2 * np.einsum("...i,...i->...", we, we))
     if opts.max_step_rad is not None:
         peak = np.max(np.abs(step), axis=-1, keepdims=True)
         step = step * np.minimum(1.0, opts.max_step_rad / np.maximum(peak, 1e-300))
@@ -364,16 +371,21 @@ def _finish_step_batch(arm, J, e, q, opts, step, lam2, s_min, resolve):
 def _left_singular_2(J):
     """Left singular vectors and values of 2-row Jacobians (B, 2, n), in closed form.
 
-    ``J Jᵀ = [[a, b], [b, c]]`` has eigenvalues ``(a + c)/2 ± √(((a − c)/2)² + b²)`` = σ²,
-    with eigenvectors at the angle ``½·atan2(2b, a − c)``. Returns ``(U (B, 2, 2), σ (B, 2))``,
-    σ descending.
+    The batched form of :func:`~playground.kinematics.metrics.two_row_svd`: σ1 from the
+    eigenvalues of ``J Jᵀ``, σ2 = √(Σ minors²)/σ1 (Cauchy–Binet, accurate at a singularity),
+    U turned by ``½·atan2(2b, a − c)``. Returns ``(U (B, 2, 2), σ (B, 2))``, σ descending.
     """
-    a = np.einsum("...j,...j->...", J[..., 0, :], J[..., 0, :])
-    b = np.einsum("...j,...j->...", J[..., 0, :], J[..., 1, :])
-    c = np.einsum("...j,...j->...", J[..., 1, :], J[..., 1, :])
-    mean, half = 0.5 * (a + c), 0.5 * (a - c)
-    d = np.hypot(half, b)
-    s = np.sqrt(np.maximum(np.stack([mean + d, mean - d], axis=-1), 0.0))
+    r0, r1 = J[..., 0, :], J[..., 1, :]
+    a = np.einsum("...j,...j->...", r0, r0)
+    b = np.einsum("...j,...j->...", r0, r1)
+    c = np.einsum("...j,...j->...", r1, r1)
+    half = 0.5 * (a - c)
+    s1 = np.sqrt(0.5 * (a + c) + np.hypot(half, b))
+    minors = r0[..., :, None] * r1[..., None, :] - r1[..., :, None] * r0[..., None, :]
+    m2 = 0.5 * np.einsum("...ij,...ij->...", minors, minors)   # each pair counted twice
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s2 = np.where(s1 > 0, np.sqrt(m2) / np.where(s1 > 0, s1, 1.0), 0.0)
+    s = np.stack([s1, np.minimum(s2, s1)], axis=-1)
     t = 0.5 * np.arctan2(b, half)
     ct, st = np.cos(t), np.sin(t)
     u = np.stack([np.stack([ct, -st], axis=-1), np.stack([st, ct], axis=-1)], axis=-2)
@@ -384,7 +396,7 @@ def _step_from_left(J, u, s, e, lam2):
     """``Jᵀ U diag(1/(σ² + λ²)) Uᵀ e`` (= V diag(σ/(σ² + λ²)) Uᵀ e), round-off σ dropped."""
     lam2 = np.asarray(lam2)[..., None]
     tol = rank_tolerance(s[..., :1], J.shape[-2:])
-    keep = (s > tol) | (lam2 > 0)
+    keep = s > tol
     with np.errstate(divide="ignore", invalid="ignore"):
         inv = np.where(keep, 1.0 / np.where(keep, s * s + lam2, 1.0), 0.0)
     w = np.einsum("...ji,...j->...i", u, e) * inv
@@ -408,7 +420,7 @@ def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions):
 
     ``rows`` is J as a list of rows. Two rows (planar arms, two or more joints) take the
     closed form of :func:`two_row_svd`, ``Δq = Jᵀ U diag(1/(σ² + λ²)) Uᵀ e``; other shapes
-    take LAPACK's SVD. Round-off σ (``≤ max(m, n) · ε · σ1``) are dropped when λ = 0.
+    take LAPACK's SVD. Round-off σ (``≤ max(m, n) · ε · σ1``) count as zero.
     ``lam2`` None applies the solver's damping law, which needs ``σ_min`` and ``u_min``.
     """
     m, n = len(rows), len(rows[0])
@@ -420,8 +432,8 @@ def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions):
         if lam2 is None:
             lam2 = _lam2_one(opts, s2, e_weak)
         tol = max(m, n) * _EPS * s1
-        g1 = 1.0 / (s1 * s1 + lam2) if (s1 > tol or lam2 > 0) else 0.0
-        g2 = 1.0 / (s2 * s2 + lam2) if (s2 > tol or lam2 > 0) else 0.0
+        g1 = 1.0 / (s1 * s1 + lam2) if s1 > tol else 0.0
+        g2 = 1.0 / (s2 * s2 + lam2) if s2 > tol else 0.0
         w1 = (ct * e0 + st * e1) * g1
         w2 = (ct * e1 - st * e0) * g2
         y0, y1 = ct * w1 - st * w2, st * w1 + ct * w2
@@ -433,8 +445,7 @@ def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions):
     if lam2 is None:
         lam2 = _lam2_one(opts, s_min, abs(ue[-1]))
     tol = max(m, n) * _EPS * sl[0]
-    w = [x * (si / (si * si + lam2)) if (si > tol or lam2 > 0) else 0.0
-         for x, si in zip(ue, sl)]
+    w = [x * (si / (si * si + lam2)) if si > tol else 0.0 for x, si in zip(ue, sl)]
     return (np.array(w) @ vt).tolist(), s_min, lam2
 
 
@@ -459,8 +470,10 @@ def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objec
         sub = [[0.0 if b else v for v, b in zip(row, blocked)] for row in rows]
         step = _damped_one(sub, e, lam2, opts)[0]
         step = [0.0 if b else v for v, b in zip(step, blocked)]
-        res = [ei - math.fsum(map(mul, row, step)) for ei, row in zip(e, rows)]
-        pinned = math.fsum([v * v for v in res]) >= _PINNED_RATIO2 * math.fsum([v * v for v in e])
+        w = _row_weights(len(rows))
+        res = [wi * (ei - math.fsum(map(mul, row, step))) for wi, ei, row in zip(w, e, rows)]
+        we = [wi * ei for wi, ei in zip(w, e)]
+        pinned = math.fsum([v * v for v in res]) >= _PINNED_RATIO2 * math.fsum([v * v for v in we])
     else:
         pinned = False
     if opts.max_step_rad is not None:
@@ -473,7 +486,13 @@ def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objec
 
 _EPS = float(np.finfo(float).eps)
 _TURN = 2.0 * math.pi
-_PINNED_RATIO2 = (1.0 - 1e-3) ** 2   # ‖e − JΔq‖² ≥ this · ‖e‖²: no first-order progress
+_PINNED_RATIO2 = (1.0 - 1e-3) ** 2   # ‖e − JΔq‖² ≥ this · ‖e‖²: less than the stall rule's 0.1 %
+
+
+def _row_weights(m: int) -> tuple[float, ...]:
+    """Weights of the task rows in the pinned test: 0.1 m/rad on the rotation rows of a pose
+    task (m = 6), as in the stall rule's ``err_p + 0.1 · err_o``."""
+    return (1.0, 1.0, 1.0, 0.1, 0.1, 0.1) if m == 6 else (1.0,) * m
 
 
 def _limits_lists(arm: Arm):
@@ -499,7 +518,10 @@ def _within_one(q: list, lo: list, hi: list, tol_rad: float = 1e-9) -> bool:
 
 
 def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bool):
-    """The single-target loop on the scalar kernel. Returns (q, converged, k, err_p, err_o, hist).
+    """The single-target loop on the scalar kernel.
+
+    Returns ``(q, converged, k, err_p, err_o, hist, why)``, ``why`` being how the start
+    ended: ``converged``, ``cap``, ``stalled`` or ``pinned`` (held at a joint limit).
 
     The iteration count is the number of steps taken: the error is checked first, so a
     start already within tolerance takes 0 iterations.

@@ -172,7 +172,7 @@ def damped_cases():
     return cases
 
 
-@pytest.mark.parametrize("lam", [0.0, 0.01])
+@pytest.mark.parametrize("lam", [0.0, 1e-160, 1e-9, 0.01])
 @pytest.mark.parametrize("case", range(len(damped_cases())))
 def test_damped_one_equals_the_reference_step(case, lam):
     from playground.kinematics.numeric import SolverOptions, _damped_one, damped_step
@@ -183,16 +183,19 @@ def test_damped_one_equals_the_reference_step(case, lam):
     want = damped_step(J, e, lam)
     s = np.linalg.svd(J, compute_uv=False)
     assert lam2 == lam * lam
+    assert np.all(np.isfinite(step)) and np.all(np.isfinite(want))
     # σ_min: the closed form (2 rows) and LAPACK each err by a few ε·σ1 (Weyl's bound).
     assert abs(s_min - s[-1]) <= 8 * np.finfo(float).eps * s[0]
-    if lam == 0 and s[-1] <= max(J.shape) * np.finfo(float).eps * s[0] * 1e6:
-        # Within a factor 1e6 of the round-off cut, the two paths may disagree on whether σ_min
-        # is noise, so the pseudoinverse steps are not comparable; damped steps always are.
+    cut = max(J.shape) * np.finfo(float).eps * s[0]
+    if (s_min > cut) != (s[-1] > cut):
+        # σ_min straddles the round-off cut: one path counts it as zero, the other does not,
+        # so the steps are not comparable (this needs σ_min within a few ε·σ1 of the cut).
+        assert abs(s_min - cut) <= 8 * np.finfo(float).eps * s[0]
         return
     # The step is Jᵀy with (JJᵀ + λ²I) y = e over the kept singular values (the 2-row form
     # works on JJᵀ). A backward-stable solve errs in y by a few ε·cond·‖A⁻¹‖·‖e‖, with
     # A = JJᵀ + λ²I restricted to them, so the step errs by σ1 times that.
-    kept = s[s > max(J.shape) * np.finfo(float).eps * s[0]] if lam == 0 else s
+    kept = s[s > cut]
     if kept.size == 0:
         np.testing.assert_array_equal(step, 0.0)
         return

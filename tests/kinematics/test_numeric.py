@@ -275,6 +275,26 @@ def test_a_stall_is_reported_as_one():
         assert errs[k] >= min(errs[:k]) * (1 - 1e-3)
 
 
+def test_a_tiny_damping_at_a_singularity_stays_finite():
+    # planar2 stretched straight (σ2 = 0 exactly): the weak direction is round-off, which a
+    # λ of 1e-160 (λ² underflows) would blow up by 1/λ² if it were not taken as zero. The
+    # error (0.21 − 0.35, 0) points along the arm, where Jᵀe = 0: no damped or undamped step
+    # moves, so the honest outcome is a stall, finite, at the start.
+    arm = get_arm("planar2")
+    for lam in (1e-160, 1e-9, 0.01):
+        opts = SolverOptions(solver="dls", lam=lam)
+        for history in (False, True):
+            r = solve_numeric(arm, (0.21, 0.0), q0=[0.0, 0.0], history=history, options=opts)
+            assert_finite_result(r)
+            assert r.status is Status.NOT_CONVERGED and "stopped improving" in r.message
+            np.testing.assert_allclose(r.q, 0.0, atol=1e-12)
+        b = solve_numeric_batch(arm, [(0.21, 0.0)], q0=[0.0, 0.0], options=opts)
+        assert np.all(np.isfinite(b.q)) and not b.converged[0]
+        # A start off the singular line converges for every one of these λ.
+        r = solve_numeric(arm, (0.21, 0.0), q0=[0.0, 0.3], options=opts)
+        assert r.converged and tool_errors(arm, r.q, (0.21, 0.0), None)[0] < TOL_M
+
+
 @pytest.mark.parametrize("solver", SOLVERS)
 def test_a_start_held_at_a_limit_stops_at_once(solver):
     # desk3 target at the base: inside the reach shell, but the shoulder's 0°–180° range keeps
@@ -287,6 +307,8 @@ def test_a_start_held_at_a_limit_stops_at_once(solver):
     assert "was held against a joint limit" in r.message
     assert len(r.history) - 1 == r.iterations < opts.stall_iter
     assert arm.within_limits(r.q)
+    if solver != "pinv":
+        return   # a damped step's prediction is not a stationarity test; pinv's is:
     # Check the stationarity independently (first-order KKT conditions of min ½‖e‖² on the
     # box): the descent direction g = Jᵀe may only point out of the box at a joint on its
     # limit. The solver's rule, ‖e − J_f Δq‖ ≥ 0.999 ‖e‖ with Δq = J_f⁺e over the free joints
@@ -304,15 +326,21 @@ def test_a_start_held_at_a_limit_stops_at_once(solver):
 
 
 def test_cap_or_stall_is_told_apart_with_restarts():
-    # Every start ends early (held at a limit) and together they pass the cap of 5. The
-    # message must not say "hit the cap" unless the reported start did.
+    # With a cap of 5 every start ends early (held at a limit) and together they pass the
+    # cap; with a cap of 2 every start hits it. The message says "hit the cap" exactly when
+    # the reported start did, whatever the total.
     arm = get_arm("desk3")
-    for solver in SOLVERS:
-        opts = default_options(solver, max_iter=5, restarts=4)
-        r = solve_numeric(arm, (0.0, 0.0, 0.0), options=opts, history=True)
-        assert not r.converged and r.iterations > opts.max_iter
-        reported_attempt_iterations = len(r.history) - 1
-        assert ("hit the cap" in r.message) == (reported_attempt_iterations == opts.max_iter)
+    said = set()
+    for cap in (2, 5):
+        for solver in SOLVERS:
+            opts = default_options(solver, max_iter=cap, restarts=4)
+            r = solve_numeric(arm, (0.0, 0.0, 0.0), options=opts, history=True)
+            assert not r.converged and r.iterations > opts.max_iter
+            reported_attempt_iterations = len(r.history) - 1
+            capped = "hit the cap" in r.message
+            assert capped == (reported_attempt_iterations == opts.max_iter)
+            said.add(capped)
+    assert said == {True, False}
 
 
 @pytest.mark.parametrize("solver", SOLVERS)
@@ -580,11 +608,10 @@ def test_batch_agrees_with_single_solves(name, solver):
         assert np.all(np.isfinite(b.q)) and np.all(np.isfinite(b.error_m))
         for i in range(16):
             r = solve_numeric(arm, P[i], None if R is None else R[i], options=opts)
-            if not r.converged:
-                continue
             # The same iteration from the same start, in a different float order: the paths
-            # agree to round-off (amplified along the way by the conditioning).
-            assert b.converged[i]
+            # agree to round-off (amplified along the way by the conditioning), converged
+            # or not (a stall, a cap, a start held at a limit).
+            assert b.converged[i] == r.converged
             assert b.iterations[i] == r.iterations
             np.testing.assert_allclose(b.q[i], r.q, atol=1e-6)
         for i in np.flatnonzero(b.converged):
