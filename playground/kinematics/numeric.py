@@ -312,10 +312,13 @@ def _step_batch(arm: Arm, J, e, q, opts: SolverOptions, err, objective):
     A joint sitting on a limit that the step would push further out is taken out of ``J``
     and the step recomputed, so the other joints make up for it (instead of the clamp
     silently eating part of the step). If, with joints blocked, the step predicts less
-    progress than the stall rule asks for (``‖W(e − JΔq)‖ ≥ 0.999 ‖We‖``, W weighting
-    rotation rows by 0.1 m/rad as the stall rule does), the iterate is *pinned*: held at the
-    limits with at best a crawl left (for pinv, a first-order stationary point of the limited
-    problem). The start ends there instead of waiting out the stall rule.
+    progress than the stall rule's 0.1 % (``‖e − JΔq‖ ≥ 0.999 ‖e‖``), the iterate is
+    *pinned*: held at the limits with at best a crawl left (for pinv, a first-order
+    stationary point of the limited problem). The start ends there instead of waiting out
+    the stall rule. ``e`` is taken as it is, metres and radians. On 2,000 cold targets of
+    desk3 and arm6 each, every start it ended would otherwise have stalled; weighting the
+    rotation rows by the stall rule's 0.1 m/rad instead ended about 5 % of arm6 starts that
+    go on to converge.
     Returns ``(Δq, λ², σ_min, pinned)``.
     """
     m, n = J.shape[-2:]
@@ -357,11 +360,9 @@ def _finish_step_batch(arm, J, e, q, opts, step, lam2, s_min, resolve):
         sub = np.where(blocked[rows], 0.0, resolve(Jb, e[rows], lam2[rows]))
         step = step.copy()
         step[rows] = sub
-        w = _row_weights(J.shape[-2])
-        res = (e[rows] - np.einsum("...ij,...j->...i", J[rows], sub)) * w
-        we = e[rows] * w
+        res = e[rows] - np.einsum("...ij,...j->...i", J[rows], sub)
         pinned[rows] = (np.einsum("...i,...i->...", res, res)
-                        >= _PINNED_RATIO2 * np.einsum("...i,...i->...", we, we))
+                        >= _PINNED_RATIO2 * np.einsum("...i,...i->...", e[rows], e[rows]))
     if opts.max_step_rad is not None:
         peak = np.max(np.abs(step), axis=-1, keepdims=True)
         step = step * np.minimum(1.0, opts.max_step_rad / np.maximum(peak, 1e-300))
@@ -470,10 +471,8 @@ def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objec
         sub = [[0.0 if b else v for v, b in zip(row, blocked)] for row in rows]
         step = _damped_one(sub, e, lam2, opts)[0]
         step = [0.0 if b else v for v, b in zip(step, blocked)]
-        w = _row_weights(len(rows))
-        res = [wi * (ei - math.fsum(map(mul, row, step))) for wi, ei, row in zip(w, e, rows)]
-        we = [wi * ei for wi, ei in zip(w, e)]
-        pinned = math.fsum([v * v for v in res]) >= _PINNED_RATIO2 * math.fsum([v * v for v in we])
+        res = [ei - math.fsum(map(mul, row, step)) for ei, row in zip(e, rows)]
+        pinned = math.fsum([v * v for v in res]) >= _PINNED_RATIO2 * math.fsum([v * v for v in e])
     else:
         pinned = False
     if opts.max_step_rad is not None:
@@ -488,11 +487,6 @@ _EPS = float(np.finfo(float).eps)
 _TURN = 2.0 * math.pi
 _PINNED_RATIO2 = (1.0 - 1e-3) ** 2   # ‖e − JΔq‖² ≥ this · ‖e‖²: less than the stall rule's 0.1 %
 
-
-def _row_weights(m: int) -> tuple[float, ...]:
-    """Weights of the task rows in the pinned test: 0.1 m/rad on the rotation rows of a pose
-    task (m = 6), as in the stall rule's ``err_p + 0.1 · err_o``."""
-    return (1.0, 1.0, 1.0, 0.1, 0.1, 0.1) if m == 6 else (1.0,) * m
 
 
 def _limits_lists(arm: Arm):
