@@ -316,9 +316,9 @@ def _step_batch(arm: Arm, J, e, q, opts: SolverOptions, err, objective):
     *pinned*: held at the limits with at best a crawl left (for pinv, a first-order
     stationary point of the limited problem). The start ends there instead of waiting out
     the stall rule. ``e`` is taken as it is, metres and radians. On 2,000 cold targets of
-    desk3 and arm6 each, every start it ended would otherwise have stalled; weighting the
-    rotation rows by the stall rule's 0.1 m/rad instead ended about 5 % of arm6 starts that
-    go on to converge.
+    desk3 and arm6 each, every start it ended would otherwise have failed later (stalled,
+    or once run to the cap). Weighting the rotation rows by the stall rule's 0.1 m/rad
+    instead ended about 5 % of arm6 starts that go on to converge.
     Returns ``(Δq, λ², σ_min, pinned)``.
     """
     m, n = J.shape[-2:]
