@@ -23,8 +23,8 @@ differ only in λ:
 
 After each step the joints are kept inside their limits (clamped, or wrapped for joints that
 turn a full circle). A solve stops when the error is below tolerance, at the iteration cap,
-when the error has stopped improving, or when it is held at a joint limit (no free joint can
-reduce the error); its :class:`IKResult` always says which.
+when the error has stopped improving, or when it is held at a joint limit (the joints still
+free to move predict no real progress); its :class:`IKResult` always says which.
 
 A single solve runs in plain Python floats (the scalar kernel, a closed-form step for two
 rows, LAPACK's SVD otherwise): numpy's per-call cost would dominate such small matrices. The
