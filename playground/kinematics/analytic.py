@@ -476,8 +476,8 @@ _SMALL = 64  # up to this many angles (8 solutions of 6 joints), plain floats ar
 
 def _shift_into_limits_small(arm: Arm, q: np.ndarray, tol_rad: float):
     """:func:`shift_into_limits` in plain floats: the same steps, one angle at a time."""
-    lo = [v - tol_rad for v in arm.lower_rad.tolist()]
-    hi = [v + tol_rad for v in arm.upper_rad.tolist()]
+    lo = [v - tol_rad for v in arm.lower_floats_rad]
+    hi = [v + tol_rad for v in arm.upper_floats_rad]
     rows, within = [], []
     for pose in q.reshape(-1, q.shape[-1]).tolist():
         row, fits_all = [], True

@@ -12,6 +12,7 @@ limits in degrees) and converted once here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -105,6 +106,11 @@ class Arm:
     axes: np.ndarray = field(init=False, repr=False)
     lower_rad: np.ndarray = field(init=False, repr=False)
     upper_rad: np.ndarray = field(init=False, repr=False)
+    # The same limits as plain floats, for single-pose paths (no numpy call per check), and
+    # the joints whose range covers a whole turn: those wrap around instead of clamping.
+    lower_floats_rad: tuple[float, ...] = field(init=False, repr=False)
+    upper_floats_rad: tuple[float, ...] = field(init=False, repr=False)
+    full_turn: tuple[bool, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.task not in TASKS:
@@ -120,6 +126,10 @@ class Arm:
         set_(self, "upper_rad", np.array([j.upper_rad for j in self.joints]))
         for a in (self.origins, self.axes, self.lower_rad, self.upper_rad):
             a.setflags(write=False)
+        set_(self, "lower_floats_rad", tuple(self.lower_rad.tolist()))
+        set_(self, "upper_floats_rad", tuple(self.upper_rad.tolist()))
+        set_(self, "full_turn", tuple(hi - lo >= 2 * math.pi - 1e-9 for lo, hi in
+                                      zip(self.lower_floats_rad, self.upper_floats_rad)))
 
     @property
     def dof(self) -> int:
@@ -148,6 +158,11 @@ class Arm:
         """True where every joint of ``q`` (shape ``(..., n)``) is inside its limits."""
         q = np.asarray(q, dtype=float)
         return np.all((q >= self.lower_rad - tol_rad) & (q <= self.upper_rad + tol_rad), axis=-1)
+
+    def within_limits_one(self, q, tol_rad: float = 1e-9) -> bool:
+        """:meth:`within_limits` for one pose given as a sequence of floats."""
+        return all(lo - tol_rad <= v <= hi + tol_rad
+                   for v, lo, hi in zip(q, self.lower_floats_rad, self.upper_floats_rad))
 
     def clip(self, q: np.ndarray) -> np.ndarray:
         """``q`` clamped into the joint limits."""

@@ -241,7 +241,7 @@ def _projector_from_svd(s, vt, tol, n):
 
 def _full_turn(arm: Arm) -> np.ndarray:
     """Joints whose range covers a whole turn: they wrap instead of clamping."""
-    return (arm.upper_rad - arm.lower_rad) >= 2 * np.pi - 1e-9
+    return np.array(arm.full_turn)
 
 
 def _keep_in_limits(arm: Arm, q: np.ndarray) -> np.ndarray:
@@ -463,7 +463,7 @@ def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objec
         basis = vt[s > max(J.shape) * _EPS * s[0]]
         z = objective.gain * objective.gradient(arm, np.array(q))
         step = (np.array(step) + z - basis.T @ (basis @ z)).tolist()
-    lo, hi, wrap = _limits_lists(arm)
+    lo, hi, wrap = arm.lower_floats_rad, arm.upper_floats_rad, arm.full_turn
     blocked = [not wrap[i] and ((q[i] <= lo[i] + 1e-12 and step[i] < 0)
                                 or (q[i] >= hi[i] - 1e-12 and step[i] > 0)) for i in range(n)]
     if any(blocked):
@@ -489,26 +489,14 @@ _PINNED_RATIO2 = (1.0 - 1e-3) ** 2   # ‖e − JΔq‖² ≥ this · ‖e‖²:
 
 
 
-def _limits_lists(arm: Arm):
-    """(lower, upper, wraps) as Python lists, cached on the kernel."""
-    kern = _kernel(arm)
-    if not hasattr(kern, "limits"):
-        kern.limits = (arm.lower_rad.tolist(), arm.upper_rad.tolist(), _full_turn(arm).tolist())
-    return kern.limits
-
-
-def _keep_in_limits_one(q: list, lo: list, hi: list, wrap: list) -> list:
+def _keep_in_limits_one(arm: Arm, q: list) -> list:
     """:func:`_keep_in_limits` for one pose given as a list."""
+    lo, hi, wrap = arm.lower_floats_rad, arm.upper_floats_rad, arm.full_turn
     out = list(q)
     for i, v in enumerate(q):
         if v < lo[i] or v > hi[i]:
             out[i] = lo[i] + (v - lo[i]) % _TURN if wrap[i] else min(max(v, lo[i]), hi[i])
     return out
-
-
-def _within_one(q: list, lo: list, hi: list, tol_rad: float = 1e-9) -> bool:
-    """:meth:`Arm.within_limits` for one pose given as a list."""
-    return all(a - tol_rad <= v <= b + tol_rad for v, a, b in zip(q, lo, hi))
 
 
 def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bool):
@@ -521,7 +509,6 @@ def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bo
     start already within tolerance takes 0 iterations.
     """
     kern = _kernel(arm)
-    lo, hi, wrap = _limits_lists(arm)
     pd = arm.position_dim
     pose = R_t is not None
     if pose:
@@ -561,7 +548,7 @@ def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bo
         if record:
             hist.append(Iterate(np.array(q), err_p, err_o, lam,
                                 math.sqrt(math.fsum([v * v for v in step])), s_min))
-        q = _keep_in_limits_one([a + b for a, b in zip(q, step)], lo, hi, wrap)
+        q = _keep_in_limits_one(arm, [a + b for a, b in zip(q, step)])
     raise AssertionError("unreachable: the loop returns at k == max_iter")
 
 
@@ -664,10 +651,10 @@ def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg,
             why: str) -> tuple:
     """(status, message). ``iters`` is the total over every start; ``why`` says how the
     attempt whose ``q`` is reported ended: converged, cap, stalled or pinned."""
-    lo, hi, _ = _limits_lists(arm)
     ql = q.tolist()
-    in_limits = _within_one(ql, lo, hi)
-    at_limit = any(abs(v - a) < 1e-9 or abs(v - b) < 1e-9 for v, a, b in zip(ql, lo, hi))
+    in_limits = arm.within_limits_one(ql)
+    at_limit = any(abs(v - a) < 1e-9 or abs(v - b) < 1e-9
+                   for v, a, b in zip(ql, arm.lower_floats_rad, arm.upper_floats_rad))
     if stand_in_msg is not None:
         return Status.UNREACHABLE, stand_in_msg
     if converged and in_limits:
@@ -711,7 +698,7 @@ def solve_numeric(arm: Arm, position, rotation=None, q0=None,
     p_goal, stand_in = closest_target(arm, p, R)
 
     def starts():
-        yield _keep_in_limits_one(q_start.tolist(), *_limits_lists(arm))
+        yield _keep_in_limits_one(arm, q_start.tolist())
         if opts.restarts:  # looked up only once the first start has failed
             yield from seed_poses(arm, opts.restarts, p_goal, R)
 
@@ -719,7 +706,7 @@ def solve_numeric(arm: Arm, position, rotation=None, q0=None,
     for start in starts():
         attempt = _solve_one(arm, p_goal, R, start, opts, objective, history)
         total += attempt[2]
-        ok = attempt[1] and _within_one(attempt[0].tolist(), *_limits_lists(arm)[:2])
+        ok = attempt[1] and arm.within_limits_one(attempt[0].tolist())
         # Keep the best attempt, not the last: a restart that ends worse must not replace it.
         if ok or best is None or attempt[3] + 0.1 * attempt[4] < best[3] + 0.1 * best[4]:
             best = attempt

@@ -69,7 +69,7 @@ _SMALL = 16  # up to this many angles, plain floats beat numpy's per-call cost
 def _nearest_representative_small(arm: Arm, q: np.ndarray, near: np.ndarray) -> np.ndarray:
     """:func:`nearest_representative` in plain floats, for a few poses near one pose."""
     two_pi = 2 * math.pi
-    lo, hi, c = arm.lower_rad.tolist(), arm.upper_rad.tolist(), near.tolist()
+    lo, hi, c = arm.lower_floats_rad, arm.upper_floats_rad, near.tolist()
     rows = []
     for pose in np.atleast_2d(q).tolist():
         row = []
@@ -110,12 +110,12 @@ def choose(arm: Arm, solutions: list[HasBranch], current: np.ndarray | None = No
         return None
     reps = nearest_representative(arm, np.array([s.q for s in solutions]), current)
     # A few solutions of a few joints: plain floats (this runs on every interactive solve).
-    lo, hi, cur = arm.lower_rad.tolist(), arm.upper_rad.tolist(), current.tolist()
+    cur = current.tolist()
     best, best_dist = None, math.inf
     for i, (sol, rep) in enumerate(zip(solutions, reps.tolist())):
         if prefer != "nearest" and not _matches(sol.branch, prefer):
             continue
-        if not all(a - 1e-9 <= v <= b + 1e-9 for v, a, b in zip(rep, lo, hi)):
+        if not arm.within_limits_one(rep):
             continue
         dist = math.dist(rep, cur)
         if dist < best_dist:  # ties go to the first listed branch

@@ -207,20 +207,14 @@ def test_damped_one_equals_the_reference_step(case, lam):
 
 @pytest.mark.parametrize("name", list(PRESETS))
 def test_keep_in_limits_one_equals_the_batched_one(name):
-    from playground.kinematics.numeric import (
-        _keep_in_limits,
-        _keep_in_limits_one,
-        _limits_lists,
-        _within_one,
-    )
+    from playground.kinematics.numeric import _keep_in_limits, _keep_in_limits_one
 
     arm = get_arm(name)
-    lo, hi, wrap = _limits_lists(arm)
     rng = np.random.default_rng(17)
     edges = [arm.lower_rad, arm.upper_rad, arm.lower_rad - 2 * np.pi, arm.upper_rad + 2 * np.pi,
              arm.lower_rad - 1e-10, arm.upper_rad + 3e-9, arm.lower_rad - 1e-8]
     for q in list(rng.uniform(-4 * np.pi, 4 * np.pi, (50, arm.dof))) + edges:
-        got = _keep_in_limits_one(q.tolist(), lo, hi, wrap)
+        got = _keep_in_limits_one(arm, q.tolist())
         np.testing.assert_array_equal(got, _keep_in_limits(arm, q))   # the same float steps
-        assert _within_one(q.tolist(), lo, hi) == bool(arm.within_limits(q))
-        assert _within_one(got, lo, hi)
+        assert arm.within_limits_one(q.tolist()) == bool(arm.within_limits(q))
+        assert arm.within_limits_one(got)
