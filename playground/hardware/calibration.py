@@ -244,6 +244,10 @@ def calibration_from_dict(arm: Arm, data: dict, source: str = "<dict>") -> Calib
         if name not in tables:
             raise CalibrationError(f"{source}: missing [joints.{name}]")
         table = tables[name]
+        if not isinstance(table, dict):
+            raise CalibrationError(f"{source}: joints.{name} must be a table "
+                                   f"([joints.{name}] with keys {', '.join(_JOINT_KEYS)}), "
+                                   f"got {table!r}")
         changes = {}
         for key, value in table.items():
             if key not in _JOINT_KEYS:
@@ -263,6 +267,9 @@ def calibration_from_dict(arm: Arm, data: dict, source: str = "<dict>") -> Calib
 def safety_settings(data: dict, source: str = "<dict>") -> dict[str, float]:
     """The optional ``[safety]`` table: speed_deg_s, accel_deg_s2, ramp_s."""
     table = data.get("safety", {})
+    if not isinstance(table, dict):
+        raise CalibrationError(f"{source}: safety must be a table ([safety] with keys "
+                               f"{', '.join(SAFETY_KEYS)}), got {table!r}")
     out = {}
     for key, value in table.items():
         if key not in SAFETY_KEYS:
@@ -283,6 +290,9 @@ def load_calibration(path: str | Path, arm: Arm) -> tuple[Calibration, dict[str,
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise CalibrationError(f"cannot read calibration {str(path)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"calibration {str(path)!r} is not UTF-8 text (byte "
+                               f"{exc.start}); expected a TOML file") from None
     data = parse_toml(text, str(path))
     return calibration_from_dict(arm, data, str(path)), safety_settings(data, str(path))
 

@@ -16,7 +16,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +58,9 @@ def read_targets(path: str | Path, arm: Arm) -> list[TargetRow]:
         text = Path(path).read_text(encoding="utf-8-sig")
     except OSError as exc:
         raise InvalidInput(f"cannot read targets {str(path)!r}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise InvalidInput(f"targets {str(path)!r} is not UTF-8 text (byte {exc.start}); "
+                           f"expected CSV rows of x, y[, z] in m") from None
     order = list(range(len(names)))
     out: list[TargetRow] = []
     header_seen = False
@@ -113,7 +116,10 @@ class _Trace:
     """Every frame written, one line each: seconds since start, kind, seq, the frame."""
 
     def __init__(self, path: str):
-        self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        try:
+            self.file = open(path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise InvalidInput(f"cannot write the trace to {path!r}: {exc.strerror}") from None
         self.t0 = time.perf_counter()
 
     def __call__(self, rec) -> None:
@@ -159,6 +165,7 @@ def cmd_mirror(args) -> int:
                     baudrate=args.baud, on_event=lambda m: _say(f"mirror: {m}"),
                     on_frame=trace, realtime=args.realtime)
     period = 1.0 / args.rate
+    servo_arm = servo_range_arm(arm, calibration)
     skipped: list[int] = []
     sent = 0
     try:
@@ -176,14 +183,14 @@ def cmd_mirror(args) -> int:
                 skipped.append(r.row)
                 continue
             try:
-                result = solve(arm, r.position_m, solver=args.solver, q0=q)
+                result = solve(servo_arm, r.position_m, solver=args.solver, q0=q)
             except PlaygroundError as exc:
                 _say(f"row {r.row} (line {r.line}): {exc}; skipped, not sent")
                 skipped.append(r.row)
                 continue
             if not result.converged:
-                _say(f"row {r.row} (line {r.line}): {result.status.value}: {result.message}; "
-                     f"skipped, not sent")
+                _say(f"row {r.row} (line {r.line}): {result.status.value}: {result.message} "
+                     f"(the servos' range: {_range_text(calibration)}); skipped, not sent")
                 skipped.append(r.row)
                 continue
             q = result.q
@@ -213,6 +220,21 @@ def cmd_mirror(args) -> int:
         _say(f"the arm did not arrive within {args.arrive_timeout:g} s "
              f"({st.last_error or 'no acknowledgement of the final pose'})")
     return 0 if arrived and not skipped else EXIT_FAILED
+
+
+def servo_range_arm(arm: Arm, calibration) -> Arm:
+    """``arm`` with its limits narrowed to what the servos can be commanded to (the joint
+    limits ∩ the calibrated pulse range), so a solve never picks an answer the safety filter
+    would clamp: a row the servos can't reach is skipped, not sent somewhere else."""
+    lo, hi = np.asarray(calibration.lower_rad), np.asarray(calibration.upper_rad)
+    joints = tuple(replace(j, lower_rad=float(a), upper_rad=float(b))
+                   for j, a, b in zip(arm.joints, lo, hi))
+    return replace(arm, joints=joints, home_rad=tuple(np.clip(arm.home, lo, hi).tolist()))
+
+
+def _range_text(calibration) -> str:
+    return ", ".join(f"{n} {math.degrees(a):.1f}…{math.degrees(b):.1f}°" for n, a, b in
+                     zip(calibration.names, calibration.lower_rad, calibration.upper_rad))
 
 
 def _summary(arm, rows, sent, skipped, st, arrived) -> str:
@@ -259,7 +281,10 @@ def cmd_calibrate(args) -> int:
     path = Path(args.output)
     if path.exists() and not args.force:
         raise InvalidInput(f"{path} exists; pass --force to overwrite it")
-    path.write_text(text, encoding="utf-8")
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise InvalidInput(f"cannot write {str(path)!r}: {exc.strerror}") from None
     _say(f"wrote a calibration template for {arm.name} to {path}")
     return 0
 

@@ -24,6 +24,7 @@ import tempfile
 import threading
 import time
 import tty
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,6 +45,8 @@ from .protocol import (
 )
 
 WATCHDOG_S = 0.5
+APPLIED_KEPT = 10_000      # about 200 s of poses at 50 Hz
+LOG_KEPT = 1_000
 
 
 @dataclass(frozen=True)
@@ -57,7 +60,10 @@ class EmulatorConfig:
         watchdog_action, stop_action: ``"hold"`` (keep the pulse) or ``"release"`` (stop pulses).
         min_us, max_us: accepted pulse range [µs].
         slew_us_s: how fast an emulated servo moves toward its target [µs/s].
-        home_us: the pulse each servo sits at after boot [µs].
+
+    As on the firmware, the first ``$P`` after boot (or after a release) puts the outputs at
+    its pose at once, and only later poses are slew-limited: the host sends that pose from
+    where it believes the servos are.
     """
 
     channels: int = 3
@@ -68,7 +74,6 @@ class EmulatorConfig:
     min_us: int = PULSE_MIN_US
     max_us: int = PULSE_MAX_US
     slew_us_s: float = 6000.0
-    home_us: int = 1500
 
 
 @dataclass
@@ -90,9 +95,18 @@ class EmulatedDevice:
     def __init__(self, config: EmulatorConfig | None = None, now: float | None = None):
         self.config = config or EmulatorConfig()
         self.counters = DeviceCounters()
-        self.applied: list[tuple[int, tuple[int, ...]]] = []   # every $P applied: (seq, µs)
-        self.log: list[str] = []
+        # the last APPLIED_KEPT $P applied, (seq, µs), and the last LOG_KEPT events: a
+        # long-running emulator (serve --mirror emulator) must not grow without bound
+        self.applied: deque[tuple[int, tuple[int, ...]]] = deque(maxlen=APPLIED_KEPT)
+        self.log: deque[str] = deque(maxlen=LOG_KEPT)
         self.max_jump_us = 0                  # largest per-channel change between $P frames
+        # The servos themselves: a reset stops the pulses but leaves them where they were, so
+        # position_us lives across boots. enable_jump_us is the largest move the outputs
+        # demand when they come on again (after a reset or a release) [µs].
+        self.position_us = [(self.config.min_us + self.config.max_us) / 2.0] * \
+            self.config.channels
+        self.driven = False                   # has any pulse been sent since power-on?
+        self.enable_jump_us = 0.0
         self.corrupt_next = 0                 # fault: corrupt the checksum of the next N replies
         self.drop_next_acks = 0               # fault: swallow the next N acks
         self._boot(time.monotonic() if now is None else now)
@@ -101,7 +115,6 @@ class EmulatedDevice:
         c = self.config
         self.parser = FrameParser()
         self.target_us: list[int | None] = [None] * c.channels  # None: no pulses yet
-        self.position_us = [float(c.home_us)] * c.channels
         self.released = True                  # servos are driven only after the first $P
         self.stopped = False
         self.watchdog_tripped = False
@@ -161,6 +174,12 @@ class EmulatedDevice:
                                        max(abs(a - b) for a, b in zip(cmd.pulse_us, prev)))
             self.applied.append((cmd.seq, cmd.pulse_us))
             self.target_us = list(cmd.pulse_us)
+            if self.released:       # the first pulses are this pose (see EmulatorConfig)
+                if self.driven:
+                    self.enable_jump_us = max(self.enable_jump_us, max(
+                        abs(a - b) for a, b in zip(cmd.pulse_us, self.position_us)))
+                self.position_us = [float(v) for v in cmd.pulse_us]
+                self.driven = True
             self.released = False
             self.stopped = False
         elif isinstance(cmd, StopCommand):

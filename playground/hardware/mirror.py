@@ -46,6 +46,7 @@ DEVICES = ("firmware", "maestro")
 MAX_RATE_HZ = 100.0
 EMULATOR_URL = "emulator"
 REALTIME_PRIORITY = 10
+SILENCE_S = 0.5          # no answer at all for this long: the device is lost (its own watchdog)
 
 
 @dataclass(frozen=True)
@@ -222,6 +223,16 @@ class Mirror:
         self._handshake_reported = False
         self._needs_ramp = True
         self._start_q: np.ndarray | None = None     # where the servos are believed to be
+        # pose frames awaiting an answer (seq → pose sent), the last pose the device acked,
+        # and whether a nacked pose has us holding until every pose frame is answered
+        self._unanswered: dict[int, tuple[float, ...]] = {}
+        self._acked_q: tuple[float, ...] | None = None
+        self._nack_hold = False
+        self._ramp_from = self.calibration.home_rad   # the start of the last ramp
+        self._last_answer = 0.0                      # when the device last said anything
+        # silence longer than this means the device is lost (a few answers' worth at slow rates)
+        self.silence_s = max(SILENCE_S, 3.0 * self.period_s * getattr(self.link, "query_every", 1))
+        self._maestro_ready = False                  # Maestro: limits set, positions read
         self._streaming = False
         self._mismatch: str | None = None
         self._estop = False
@@ -311,8 +322,11 @@ class Mirror:
         return self.wait_until(lambda s: self._estop_sent, wait_s) if wait_s else False
 
     def resume(self) -> None:
-        """Leave the e-stop: ramp from the held pose to the newest target."""
+        """Leave the e-stop: ramp from the held pose to the newest target. Without an e-stop
+        this does nothing (restarting the ramp mid-motion would stop the joints in one frame)."""
         with self._lock:
+            if not self._estop:
+                return
             self._estop = False
             self._needs_ramp = True
             self._start_q = None
@@ -452,6 +466,11 @@ class Mirror:
         self._needs_ramp = True
         self._estop_sent = False
         self._mismatch = None
+        self._unanswered.clear()
+        self._acked_q = None
+        self._nack_hold = False
+        self._last_answer = self._connected_at
+        self._maestro_ready = False
         with self._lock:
             self._c["connects"] += 1
             self._s.update(connected=True, streaming=False, last_error=None)
@@ -462,7 +481,9 @@ class Mirror:
 
     def _maestro_handshake(self) -> None:
         status, positions, bits = self.link.handshake(self._port)
+        self._maestro_ready = status == "ok"
         if status != "ok":
+            self.link.confirmed = False     # a later Get Errors answer must not skip the setup
             why = {"silent": "did not answer Get Errors",
                    "echo": "echoes our own bytes back (loop:// or TX wired to RX?)",
                    "garbage": "answered with bytes that are not a Maestro reply"}[status]
@@ -532,21 +553,32 @@ class Mirror:
 
     def _handle(self, ev: LinkEvent, now: float) -> None:
         c, s = self._c, self._s
+        if ev.kind not in ("missing_ack", "echo"):
+            self._last_answer = now
         with self._lock:
             if ev.kind == "ack":
                 c["acks"] += 1
                 s["last_acked_seq"] = ev.seq
                 if ev.settled and s["settled"]:
                     s["arrived"] = True
+                q = self._unanswered.pop(ev.seq, None)
+                if q is not None:
+                    self._acked_q = q
             elif ev.kind == "nack":
                 c["nacks"] += 1
                 self._nack_reasons[ev.detail] = self._nack_reasons.get(ev.detail, 0) + 1
+                if self._unanswered.pop(ev.seq, None) is not None or ev.seq is None:
+                    self._nack_hold = True    # a pose (maybe) refused: see _send_frame
             elif ev.kind in _EVENT_COUNTERS:
                 c[_EVENT_COUNTERS[ev.kind]] += 1
+                if ev.kind == "missing_ack":
+                    self._unanswered.pop(ev.seq, None)
             elif ev.kind == "ready":
                 s["firmware"], s["device_channels"] = ev.detail, ev.channels
         if ev.kind == "nack":
-            self._report("nack", f"device rejected seq {ev.seq}: {ev.detail}", now)
+            self._report("nack", f"device rejected seq {ev.seq}: {ev.detail}"
+                         + ("; it keeps the last pose it accepted, and the mirror goes on "
+                            "from there" if self._nack_hold else ""), now)
         elif ev.kind == "missing_ack":
             self._report("missing", f"no ack for seq {ev.seq} within "
                          f"{1e3 * self.link.ack_timeout_s:.0f} ms", now)
@@ -589,7 +621,35 @@ class Mirror:
         self._send_frame(now, due)
         self._read_and_handle(time.monotonic())
 
+    def _heartbeat(self, now: float, due: float) -> None:
+        data, seq = self.link.heartbeat(now)
+        self._write("heartbeat", data, seq, due)
+
     def _send_frame(self, now: float, due: float) -> None:
+        if self.require_handshake and self.link.confirmed and \
+                now - self._last_answer > self.silence_s:
+            # Frames go out but nothing comes back: stop sending poses (heartbeats only,
+            # which the device holds on) until it answers, then ramp in again.
+            self.link.confirmed = False
+            self._maestro_ready = False
+            self._needs_ramp = True
+            self._streaming = False
+            self._connected_at = now
+            self._handshake_reported = False
+            with self._lock:
+                self._s["streaming"] = False
+            self._error(f"{self.port_url} stopped answering ({1e3 * self.silence_s:.0f} ms "
+                        f"without a reply); sending no poses until it answers, then ramping "
+                        f"in again")
+        if isinstance(self.link, MaestroLink) and self.link.confirmed and \
+                not self._maestro_ready:
+            # It answered a Get Errors, but the limits and positions were never set up.
+            if not self.link.queries:       # wait for the replies in flight first
+                self._maestro_handshake()
+                if self._maestro_ready:
+                    self._needs_ramp = True
+                    self._event(f"the Maestro on {self.port_url} answers now; limits set")
+            return
         confirmed = self.link.confirmed or not self.require_handshake
         if not confirmed:
             if not self._handshake_reported and now - self._connected_at > \
@@ -601,9 +661,22 @@ class Mirror:
             data, seq = self.link.heartbeat(now, count_missing=False)
             self._write("heartbeat", data, seq, due)
             return
+        if self._nack_hold and self._unanswered:
+            # The device refused a pose and kept its previous one; poses sent after it may
+            # still be in flight. Send none until all are answered, then go on from the
+            # last pose it accepted (at rest: it has been holding it).
+            self._heartbeat(now, due)
+            return
+        if self._nack_hold:
+            self._nack_hold = False
+            if self._acked_q is not None:
+                self.filter.reset(self._acked_q, ramp_s=0.0)
+            else:                      # none accepted since connecting: start the ramp over
+                self.filter.reset(self._ramp_from)
+            with self._lock:
+                self._consumed_id = -1   # feed the newest target again: the reset forgot it
         if self._mismatch or self._estop:
-            data, seq = self.link.heartbeat(now)
-            self._write("heartbeat", data, seq, due)
+            self._heartbeat(now, due)
             return
         force = False
         if self._needs_ramp:
@@ -612,6 +685,7 @@ class Mirror:
                 np.array(self._s["q_sent_rad"]) if self._s["q_sent_rad"] is not None
                 else self.calibration.home_rad)
             self.filter.reset(start)
+            self._ramp_from = start
             self._start_q = None
             self._needs_ramp = False
             self._event("ramping in from " + ", ".join(
@@ -626,6 +700,9 @@ class Mirror:
         if isinstance(self.link, FirmwareLink):
             pulses = self.calibration.by_channel(pulses)
         data, seq = self.link.pose(pulses, now, out.settled)
+        self._unanswered[seq] = out.q_rad
+        if len(self._unanswered) > 256:      # answers never came (counted as missing)
+            del self._unanswered[next(iter(self._unanswered))]
         self._write("pose", data, seq, due, submit_id=sid, t_submit=t_sub,
                     pulse_us=out.pulse_us, q_rad=out.q_rad)
         self._streaming = True

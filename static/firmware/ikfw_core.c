@@ -133,7 +133,6 @@ void ikfw_default_config(ikfw_config_t *cfg, uint8_t channels)
     for (i = 0; i < IKFW_MAX_CHANNELS; i++) {
         cfg->min_us[i] = 500;
         cfg->max_us[i] = 2500;
-        cfg->home_us[i] = 1500;
     }
     cfg->slew_us_per_step = 120;
     cfg->watchdog_ms = 500;
@@ -169,14 +168,14 @@ int ikfw_init(ikfw_t *fw, const ikfw_config_t *cfg)
     for (p = cfg->firmware; *p; p++)
         if (*p < 0x21 || *p > 0x7E || *p == ',' || *p == '*' || *p == '$') return -1;
     for (i = 0; i < cfg->channels; i++)
-        if (cfg->min_us[i] < IKFW_PULSE_LIMIT_MIN || cfg->min_us[i] > cfg->home_us[i] ||
-            cfg->home_us[i] > cfg->max_us[i] || cfg->max_us[i] > IKFW_PULSE_LIMIT_MAX)
+        if (cfg->min_us[i] < IKFW_PULSE_LIMIT_MIN || cfg->min_us[i] > cfg->max_us[i] ||
+            cfg->max_us[i] > IKFW_PULSE_LIMIT_MAX)
             return -1;
-    /* The home pose is in place before anything is enabled; the first valid $P
-     * enables the outputs, which then slew from here. */
+    /* Mid-range in the pulse table, never driven: the first valid $P sets the
+     * outputs (see complete()). */
     for (i = 0; i < cfg->channels; i++) {
-        fw->out_us[i] = cfg->home_us[i];
-        fw->target_us[i] = cfg->home_us[i];
+        fw->out_us[i] = (uint16_t)((cfg->min_us[i] + cfg->max_us[i]) / 2);
+        fw->target_us[i] = fw->out_us[i];
     }
     fw->configured = 1;
     return 0;
@@ -273,7 +272,13 @@ static size_t complete(ikfw_t *fw, uint32_t now_ms, char *out, size_t cap)
     fw->tripped = 0;
     if (type == 'P') {
         for (i = 0; i < fw->cfg.channels; i++) fw->target_us[i] = pose[i];
-        fw->enabled = 1; /* out_us continues from where it was: slew from there */
+        /* Outputs off (after boot or a release): the first pulses are this pose,
+         * which the host sends from where it believes the servos are; slewing
+         * from anywhere else would move them unasked.  While on, out_us
+         * continues from where it is and slews toward the new target. */
+        if (!fw->enabled)
+            for (i = 0; i < fw->cfg.channels; i++) fw->out_us[i] = pose[i];
+        fw->enabled = 1;
         fw->stopped = 0;
     } else if (type == 'S') {
         apply_failsafe(fw);

@@ -55,7 +55,6 @@ typedef struct {
     uint8_t channels;                      /* 1..IKFW_MAX_CHANNELS: fields a $P must carry */
     uint16_t min_us[IKFW_MAX_CHANNELS];    /* smallest accepted pulse [us], per channel */
     uint16_t max_us[IKFW_MAX_CHANNELS];    /* largest accepted pulse [us], per channel */
-    uint16_t home_us[IKFW_MAX_CHANNELS];   /* where the outputs start from [us] */
     uint16_t slew_us_per_step;             /* most an output moves per ikfw_step() [us]; 0 = no limit */
     uint16_t watchdog_ms;                  /* silence before the watchdog trips [ms]; 0 = off */
     uint8_t failsafe;                      /* enum ikfw_failsafe, for $S and the watchdog */
@@ -92,16 +91,18 @@ typedef struct {
     char body[IKFW_BODY_MAX];
 } ikfw_t;
 
-/* Fill cfg with the defaults: n channels, 500..2500 us, home 1500 us, slew
+/* Fill cfg with the defaults: n channels, 500..2500 us, slew
  * 120 us per step (one 20 ms servo frame: 6000 us/s, about 540 deg/s on a
  * 180-degree servo), watchdog 500 ms, hold. */
 void ikfw_default_config(ikfw_config_t *cfg, uint8_t channels);
 
-/* Start: copy and check the config and write the home pose into out_us and
- * target_us.  The outputs stay off (enabled = 0: no pulses) until the first
- * valid $P, and then start from the home pose, slew-limited toward the target.
+/* Start: copy and check the config.  The outputs stay off (enabled = 0: no
+ * pulses) until the first valid $P.  Its pose is where they start: the device
+ * cannot know where the servos are, the host can (a reboot on reconnect leaves
+ * them at the last pose it sent), so the host's first pose is taken as is and
+ * only later ones are slew-limited.  The same holds after a release.
  * Returns 0, or -1 for a bad config
- * (channel count, min > home, home > max, a limit outside
+ * (channel count, min > max, a limit outside
  * IKFW_PULSE_LIMIT_MIN..MAX, a bad firmware name), in which case the core is
  * inert: outputs disabled, every byte ignored, nothing ever enabled. */
 int ikfw_init(ikfw_t *fw, const ikfw_config_t *cfg);

@@ -29,7 +29,6 @@ from .rig import (
 TOL_US = TICK_US
 WATCHDOG_MS = 500
 WATCHDOG_LATE_MS = 25       # the main loop checks the clock after each interrupt (<= 20 ms)
-HOME_US = 1500
 
 
 def _pose(seq: int, pulses: list[int]) -> bytes:
@@ -86,7 +85,7 @@ def sim_release(firmware_release_build: Path, sim_harness: Path):
         yield run
 
 
-def test_boot_ready_no_pulses_until_a_pose_then_from_home(sim: SimRun) -> None:
+def test_boot_ready_no_pulses_until_a_pose_then_that_pose(sim: SimRun) -> None:
     _boot(sim)
     ready_at = sim.sent_at(b"$READY,6,ikfw-0.1.0*72\n")
     # heartbeats (the host's probe) answer but drive nothing; nobody has sent a pose yet
@@ -101,10 +100,11 @@ def test_boot_ready_no_pulses_until_a_pose_then_from_home(sim: SimRun) -> None:
     for pin, want in zip(SERVO_PINS, pose):
         ps = sim.pulses_between(t_p, t_p + sim.cycles(300_000), pin)
         assert len(ps) >= 10, f"D{pin} has {len(ps)} pulses in the 300 ms after the first $P"
-        # the first pulse starts from the home pose: at most one slew step away from it
-        assert abs(ps[0].width_us(sim.freq) - HOME_US) <= SLEW_US_PER_FRAME + TOL_US, ps[0]
+        # the very first pulse is the commanded width: the host sends its first pose from
+        # where it believes the servos are, so the device must not slew in from elsewhere
         assert sim.us(ps[0].rise - t_p) <= 2 * FRAME_US + 12_500
-        assert abs(ps[-1].width_us(sim.freq) - want) <= TOL_US
+        for p in ps:
+            assert abs(p.width_us(sim.freq) - want) <= TOL_US, (pin, p)
     # a frame (D2's rising edge to the next) is 20 ms, to the cycle
     d2 = sim.pulses_between(t_p, t_p + sim.cycles(300_000), SERVO_PINS[0])
     assert {b.rise - a.rise for a, b in zip(d2, d2[1:])} == {sim.cycles(FRAME_US)}
@@ -126,7 +126,7 @@ def test_trajectory_pulse_widths_nack_and_watchdog(sim: SimRun) -> None:
         [1600, 1100, 2222, 1333, 1998, 2001],
     ]
     seq = 65530                          # wraps to 0 during the trajectory
-    previous = [HOME_US] * 6
+    previous = trajectory[0]            # the first pose is taken as is (no slew in)
     for pose in trajectory:
         seq, start = _stream(sim, seq, pose, seconds=0.45)
         end = sim.delivered_at(_pose((seq - 1) % 65536, pose)) + sim.cycles(30_000)
@@ -183,7 +183,7 @@ def test_pulse_widths_exact_under_full_serial_load(sim: SimRun) -> None:
     _boot(sim)
     pose = [1000, 1250, 1500, 1750, 2000, 2250]
     seq, start = _stream(sim, 0, pose, seconds=0.4)        # reach the pose
-    settled = start + _settle_cycles(sim, [HOME_US] * 6, pose)
+    settled = start + _settle_cycles(sim, pose, pose)      # the first pose: no slew
     t_end = time.monotonic() + 1.5
     n = 0
     while time.monotonic() < t_end:
@@ -256,4 +256,4 @@ def test_arduino_ide_build_runs_too(arduino_ide_build: Path, sim_harness: Path) 
         seq, start = _stream(sim, 0, pose, seconds=0.6, period=0.02)
         end = sim.delivered_at(_pose(seq - 1, pose))
         sim.wait_until_cycle(end + sim.cycles(FRAME_US))
-        _assert_widths(sim, start + _settle_cycles(sim, [HOME_US] * 6, pose), end, pose, {})
+        _assert_widths(sim, start + _settle_cycles(sim, pose, pose), end, pose, {})

@@ -90,6 +90,26 @@ def test_mirror_all_good_rows_exit_0(capsys, tmp_path):
     assert "3 rows, 3 sent, 0 skipped" in out and "arrived at" in out
 
 
+def test_mirror_skips_a_row_the_servos_cannot_reach(capsys, tmp_path):
+    # (0.2, 0.1) is in the arm's reach, but both answers need |theta2| = 102.0° (law of
+    # cosines: cos θ2 = (0.05 − 0.04 − 0.0225) / 0.06), past the default ±90° servo range.
+    # Sending it clamped would put the tool 31 mm off; it must be skipped instead.
+    assert math.degrees(math.acos((0.2**2 + 0.1**2 - 0.2**2 - 0.15**2) / (2 * 0.2 * 0.15))) \
+        > math.degrees(CAL.upper_rad[1])
+    targets = tmp_path / "t.csv"
+    targets.write_text("0.2,0.1\n0.25,0.15\n")
+    trace = tmp_path / "trace.txt"
+    rc, out, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
+                       "--targets", str(targets), "--rate", "100", "--ramp", "0.1",
+                       "--trace", str(trace))
+    assert rc == 1
+    assert "row 1 (line 1)" in err and "the servos' range: theta1 -90.0…90.0°" in err
+    assert "2 rows, 1 sent, 1 skipped (rows 1)" in out and "clamped poses 0" in out
+    poses = [parse_host_command(decode_frame(f), channels=2).pulse_us
+             for kind, f in trace_frames(trace) if kind == "pose"]
+    assert max(p[1] for p in poses) < CAL.pulses_us(CAL.upper_rad)[1]   # never at the edge
+
+
 def test_mirror_reports_a_missing_port(capsys, tmp_path):
     targets = tmp_path / "t.csv"
     targets.write_text("0.25,0.15\n")
@@ -123,6 +143,31 @@ def test_mirror_bad_files_exit_2(capsys, tmp_path):
     rc, _, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
                      "--targets", str(targets), "--calibration", str(cal))
     assert rc == 2 and "channels 0…1" in err
+
+
+def test_unusable_files_are_bad_input_not_a_traceback(capsys, tmp_path):
+    targets = tmp_path / "t.csv"
+    targets.write_text("0.25,0.15\n")
+    base = ["mirror", "--arm", "planar2", "--port", "emulator", "--targets", str(targets)]
+    rc, _, err = run(capsys, *base, "--trace", str(tmp_path / "no" / "trace.txt"))
+    assert rc == 2 and "cannot write the trace to" in err
+    rc, _, err = run(capsys, "calibrate", "--arm", "desk3", "-o", str(tmp_path / "no" / "c.toml"))
+    assert rc == 2 and "cannot write" in err
+    latin1 = tmp_path / "latin1.csv"
+    latin1.write_bytes("x,y\n0,25;0,15 \xb5m\n".encode("latin-1"))
+    rc, _, err = run(capsys, *base[:-1], str(latin1))
+    assert rc == 2 and "is not UTF-8 text" in err and "x, y" in err
+    cal = tmp_path / "cal.toml"
+    cal.write_bytes('arm = "planar2"  # \xe9\n'.encode("latin-1"))
+    rc, _, err = run(capsys, *base, "--calibration", str(cal))
+    assert rc == 2 and "is not UTF-8 text" in err
+    for text, match in [('safety = 5\n[joints.theta1]\n[joints.theta2]\n',
+                         "safety must be a table"),
+                        ('[joints]\ntheta1 = 5\ntheta2 = 5\n', "joints.theta1 must be a table")]:
+        cal.write_text('arm = "planar2"\n' + text)
+        rc, _, err = run(capsys, *base, "--calibration", str(cal))
+        assert rc == 2 and match in err, err
+    assert "Traceback" not in err
 
 
 def test_read_targets(tmp_path):

@@ -43,8 +43,11 @@ def dev():
 
 
 def test_acks_applies_and_slews(dev):
+    # the first pose after boot is where the outputs start (as on the firmware)
+    assert replies(dev.feed(encode_pose(0, [1500, 1500]), 0.0)) == [Ack(0)]
+    assert dev.position_us == [1500.0, 1500.0] and dev.arrived
     assert replies(dev.feed(encode_pose(1, [1500, 2000]), 0.0)) == [Ack(1)]
-    assert dev.applied == [(1, (1500, 2000))]
+    assert list(dev.applied) == [(0, (1500, 1500)), (1, (1500, 2000))]
     dev.tick(0.1)                       # 1000 µs/s × 0.1 s = 100 µs toward 2000
     assert dev.position_us == [1500.0, 1600.0] and not dev.arrived
     dev.tick(0.5)
@@ -62,11 +65,12 @@ def test_nacks_say_why_and_apply_nothing(dev):
     # truncated, then interrupted by a new frame: the fragment is rejected, never applied
     assert replies(dev.feed(b"$P,5,1500,15" + encode_heartbeat(6), 0.0)) == \
         [Nack(5, "format"), Ack(6)]
-    assert dev.applied == []
+    assert not dev.applied
     assert dev.counters.nacks == {"checksum": 1, "format": 2, "range": 1}
 
 
 def test_watchdog_holds_after_500_ms_and_reports_once(dev):
+    dev.feed(encode_pose(0, [1500, 1500]), 0.0)
     dev.feed(encode_pose(1, [1500, 2500]), 0.0)
     dev.tick(0.2)                                  # moving at 1000 µs/s: 1500 → 1700 so far
     assert dev.tick(0.45) == []                    # 450 ms: not yet
@@ -77,6 +81,18 @@ def test_watchdog_holds_after_500_ms_and_reports_once(dev):
     assert not dev.watchdog_tripped
 
 
+def test_outputs_come_on_at_the_first_pose_after_a_reset_or_a_release(dev):
+    dev.feed(encode_pose(0, [1200, 1800]), 0.0)
+    assert dev.position_us == [1200.0, 1800.0]     # at once: no slew in from anywhere
+    dev.boot(0.1)                                  # a reset: pulses stop, servos stay put
+    assert dev.position_us == [1200.0, 1800.0] and dev.target_us == [None, None]
+    dev.feed(encode_pose(1, [1230, 1800]), 0.2)
+    assert dev.position_us == [1230.0, 1800.0] and dev.enable_jump_us == 30
+    dev.feed(encode_pose(2, [1500, 1500]), 0.2)    # driven again: slew-limited
+    dev.tick(0.3)
+    assert dev.position_us == [1330.0, 1700.0]     # 1000 µs/s × 0.1 s
+
+
 def test_watchdog_can_release():
     d = EmulatedDevice(EmulatorConfig(channels=1, watchdog_action="release"), now=0.0)
     d.feed(encode_pose(0, [1500]), 0.0)
@@ -85,6 +101,7 @@ def test_watchdog_can_release():
 
 
 def test_stop_holds_until_the_next_pose(dev):
+    dev.feed(encode_pose(0, [1500, 1500]), 0.0)
     dev.feed(encode_pose(1, [1500, 2000]), 0.0)
     dev.tick(0.1)
     assert replies(dev.feed(encode_stop(2), 0.1)) == [Ack(2)]

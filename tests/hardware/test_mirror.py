@@ -111,7 +111,7 @@ def test_a_nonfinite_pose_is_rejected_and_never_sent(emulator):
         st = m.state
         assert "non-finite" in st.last_error and "holding the last good pose" in st.last_error
     good = CAL.pulses_us(TARGET)
-    assert all(p == good for _, p in emulator.device.applied[n:])
+    assert all(p == good for _, p in list(emulator.device.applied)[n:])
 
 
 def test_estop_sends_stop_and_holds_until_resume(emulator):
@@ -193,6 +193,47 @@ def test_device_reset_is_detected_and_ramped(emulator):
     after = rec.poses(after=t_reset)
     before = rec.poses()[: len(rec.poses()) - len(after)]
     assert after[0].pulse_us == before[-1].pulse_us
+    # On the device: a reset stops the pulses and leaves the servos where they were; when the
+    # outputs come on again they must not be sent elsewhere. The host's next pose is at most
+    # one frame on from the last one the servos followed, which may itself be a frame behind.
+    assert emulator.device.enable_jump_us <= 2 * MAX_JUMP_US
+
+
+def test_a_refused_pose_leaves_the_servos_and_the_mirror_goes_on_from_there():
+    # The board accepts 800–2200 µs (a sketch with narrowed MIN_US/MAX_US); the host's
+    # calibration allows 500–2500, so some poses are refused whole (nack "range").
+    cfg = EmulatorConfig(channels=2, min_us=800, max_us=2200)
+    low = CAL.q_of_pulses([700, 1500])[0]                  # theta1 beyond the board's range
+    with PtyEmulator(cfg) as emu:
+        with mirror(emu.path, ramp_s=0.1) as m:
+            assert m.wait_until(lambda s: s.streaming, 3.0)
+            m.submit([0.0, 0.0])
+            assert m.wait_until(lambda s: s.arrived, 5.0)
+            m.submit([low, 0.0])
+            assert m.wait_until(lambda s: dict(s.nack_reasons).get("range", 0) > 0, 5.0)
+            m.submit([low, 0.6])                           # theta2 can't move meanwhile
+            time.sleep(0.3)
+            m.submit([0.0, 0.6])                           # back in range
+            assert m.wait_until(lambda s: s.arrived, 5.0)
+            assert "keeps the last pose it accepted" in " ".join(m.state.events)
+        dev = emu.device
+        # every pose the board applied is a limited step from the one before it
+        assert dev.max_jump_us <= MAX_JUMP_US
+        assert dev.target_us == list(CAL.pulses_us([0.0, 0.6]))
+
+
+def test_resume_without_an_estop_changes_nothing(emulator):
+    rec = Recorder()
+    with mirror(emulator.path, rec, ramp_s=0.1) as m:
+        assert m.wait_until(lambda s: s.streaming and not s.ramping, 3.0)
+        m.submit(TARGET)
+        time.sleep(0.15)                                   # moving at full speed
+        m.resume()
+        assert m.wait_until(lambda s: s.arrived, 5.0)
+        assert not any("resumed" in e for e in m.state.events)
+    q = np.array([f.q_rad for f in rec.poses()])
+    accel = np.abs(np.diff(q, n=2, axis=0)) * RATE_HZ**2    # rad/s² per joint
+    assert accel.max() <= m.safety.max_step_change_rad * RATE_HZ**2 * (1 + 1e-9)
 
 
 def test_missing_port_is_reported_and_used_once_it_appears(tmp_path):
@@ -264,6 +305,40 @@ def test_maestro_mirror_reads_positions_sets_limits_and_streams():
             first = sim.set_targets[0]
     assert rec.when("Maestro reports its servo positions") < math.inf
     assert first == (3, 4 * 1600)                # ramped in from where the servo was
+
+
+def test_a_maestro_that_answers_late_still_gets_its_limits_before_any_target():
+    sim = MaestroSim(channels=6, start_qus=4 * 1600)
+    cal = make_calibration(ARM, [JointCalibration("theta1", 3, home_deg=30.0),
+                                 JointCalibration("theta2", 5, home_deg=45.0)])
+    with PtyEmulator(device=sim) as emu:
+        emu.deafen(0.6)                 # not listening yet: the setup at connect goes unheard
+        with mirror(emu.path, device="maestro", calibration=cal) as m:
+            assert m.wait_until(lambda s: s.streaming, 4.0), m.state.last_error
+            m.submit(TARGET)
+            assert m.wait_until(lambda s: s.arrived, 5.0)
+        with emu.lock():
+            assert sim.speed[3] == sim.speed[5] == 177           # 400 °/s, see test_maestro
+            assert sim.accel[3] == sim.accel[5] == 142
+            first = sim.set_targets[0]
+    assert first == (3, 4 * 1600)                # and it ramped in from where the servo was
+
+
+def test_a_device_that_stops_answering_gets_no_poses_until_it_answers(emulator):
+    with mirror(emulator.path, ramp_s=0.1) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        emulator.drop_acks(10**9)                            # frames arrive, no acks return
+        assert m.wait_until(lambda s: not s.streaming, 2.0)
+        assert "stopped answering" in m.state.last_error and m.state.connected
+        with emulator.lock():
+            applied = len(emulator.device.applied)
+        time.sleep(0.2)
+        with emulator.lock():
+            assert len(emulator.device.applied) == applied      # heartbeats only
+            emulator.device.drop_next_acks = 0
+        m.submit(TARGET)
+        assert m.wait_until(lambda s: s.streaming and s.arrived, 5.0)
+    assert emulator.device.max_jump_us <= MAX_JUMP_US
 
 
 def test_a_broken_callback_does_not_stop_the_mirror(emulator):

@@ -277,4 +277,4 @@ def test_protocol_doc_rejections_match_the_emulator():
         data = line.encode() + (b"$" if "then" in received else b"\n")
         (reply,) = FrameParser().feed(b"".join(dev.feed(data, 0.0)))
         assert ",".join(("$" + reply.type,) + reply.fields) == answer, received
-        assert dev.applied == []
+        assert not dev.applied

@@ -66,7 +66,7 @@ def test_socket_round_trip_to_a_real_tcp_device(tcp_device):
         got = [m for m in got if not isinstance(m, Ready)] or \
             [parse_device_message(f) for f in _read_frames(port, 1)]
         assert got == [Ack(41)]
-        assert wait_for(lambda: tcp_device.device.applied == [(41, (1500, 1600))])
+        assert wait_for(lambda: list(tcp_device.device.applied) == [(41, (1500, 1600))])
         tcp_device.reset()
         assert [parse_device_message(f) for f in _read_frames(port, 1)] == \
             [Ready(2, "emulator-1.0")]

@@ -10,7 +10,7 @@
  * `make -C static/firmware arduino` (which puts the core next to the sketch).
  *
  * Change the setup below to your servos: the channel count the host must send,
- * each channel's accepted range and home pose, the slew limit, and what to do
+ * each channel's accepted range, the slew limit, and what to do
  * on $S and when the host goes quiet (IKFW_HOLD or IKFW_RELEASE).
  */
 #include "ikfw_core.h"
@@ -39,21 +39,20 @@
 /* Per channel:                          D2    D3    D4    D5    D6    D7 */
 static constexpr uint16_t MIN_US[6]  = { 500,  500,  500,  500,  500,  500};
 static constexpr uint16_t MAX_US[6]  = {2500, 2500, 2500, 2500, 2500, 2500};
-static constexpr uint16_t HOME_US[6] = {1500, 1500, 1500, 1500, 1500, 1500};
 
-/* Checked while compiling: MIN <= HOME <= MAX within 100..4000 us on every used
+/* Checked while compiling: MIN <= MAX within 100..4000 us on every used
  * channel, and the longest pulses of all channels fit a 20 ms frame with room. */
 static constexpr bool table_ok(int i)
 {
     return i >= IKFW_CHANNELS ||
-           (MIN_US[i] >= IKFW_PULSE_LIMIT_MIN && MIN_US[i] <= HOME_US[i] &&
-            HOME_US[i] <= MAX_US[i] && MAX_US[i] <= IKFW_PULSE_LIMIT_MAX && table_ok(i + 1));
+           (MIN_US[i] >= IKFW_PULSE_LIMIT_MIN && MIN_US[i] <= MAX_US[i] &&
+            MAX_US[i] <= IKFW_PULSE_LIMIT_MAX && table_ok(i + 1));
 }
 static constexpr uint32_t max_train_us(int i)
 {
     return i >= IKFW_CHANNELS ? 0 : MAX_US[i] + max_train_us(i + 1);
 }
-static_assert(table_ok(0), "each channel needs 100 <= MIN_US <= HOME_US <= MAX_US <= 4000");
+static_assert(table_ok(0), "each channel needs 100 <= MIN_US <= MAX_US <= 4000");
 static_assert(max_train_us(0) <= 18000, "the MAX_US of all channels must add up to <= 18 ms");
 
 static ikfw_t fw;
@@ -70,7 +69,6 @@ void setup()
     for (i = 0; i < IKFW_CHANNELS; i++) {
         cfg.min_us[i] = MIN_US[i];
         cfg.max_us[i] = MAX_US[i];
-        cfg.home_us[i] = HOME_US[i];
     }
     cfg.slew_us_per_step = IKFW_SLEW_US_PER_FRAME;
     cfg.watchdog_ms = 500;
@@ -80,8 +78,8 @@ void setup()
      * the core stays inert (no READY, no replies, outputs never enabled). */
     ikfw_init(&fw, &cfg);
 
-    /* home pose into the pulse table, then the outputs and the timer */
-    servo_begin(IKFW_CHANNELS, HOME_US, fw.enabled);
+    /* the (undriven) pulse table, then the outputs and the timer */
+    servo_begin(IKFW_CHANNELS, fw.out_us, fw.enabled);
     uart_begin(IKFW_BAUD);
     sei();
 

@@ -155,7 +155,7 @@ void servo_begin(uint8_t channels, const uint16_t *pulse_us, uint8_t enabled)
     if (channels > SERVO_MAX_CHANNELS) channels = SERVO_MAX_CHANNELS;
     n_channels = channels;
 
-    /* 1. the pulse table holds the home pose before anything is driven */
+    /* 1. the pulse table is filled before anything is driven */
     for (k = 0; k < n_channels; k++) cur_cycles[k] = (uint16_t)(pulse_us[k] * CYCLES_PER_US);
     cur_mask = mask_for(enabled);
     shadow_ready = 0;

@@ -18,7 +18,7 @@
 #define SERVO_FIRST_PIN 2 /* Arduino D2 = PD2 */
 #define SERVO_FRAME_US 20000u
 
-/* Write the first pulse widths [us] (the home pose) into the table, drive the
+/* Write the first pulse widths [us] into the table, drive the
  * pins low as outputs, then start Timer1.  enabled = 0 starts with no pulses. */
 void servo_begin(uint8_t channels, const uint16_t *pulse_us, uint8_t enabled);
 

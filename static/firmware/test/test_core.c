@@ -120,7 +120,7 @@ static void test_encode(void)
     CHECK(ikfw_encode("A,1", out, 9) == 8);
 }
 
-static void test_init_home_pose_and_ready(void)
+static void test_init_and_first_pose(void)
 {
     ikfw_t fw;
     ikfw_config_t cfg;
@@ -128,7 +128,7 @@ static void test_init_home_pose_and_ready(void)
     current = __func__;
 
     make2(&fw, IKFW_HOLD);
-    /* home pose in place, outputs off until the first $P */
+    /* outputs off until the first $P; the (undriven) table holds mid-range */
     CHECK(fw.enabled == 0);
     CHECK(fw.armed == 0 && fw.tripped == 0 && fw.stopped == 0);
     CHECK(fw.out_us[0] == 1500 && fw.out_us[1] == 1500);
@@ -138,11 +138,18 @@ static void test_init_home_pose_and_ready(void)
     feed(&fw, frame("S,2"), 0);
     ikfw_step(&fw);
     CHECK(fw.enabled == 0 && fw.out_us[0] == 1500);
-    /* the first $P does; they start from home and move one slew step per frame */
+    /* the first $P does, at its own pose: the host sends it from where it believes
+     * the servos are (after a reboot on reconnect: its last pose), so slewing in
+     * from anywhere else would move them unasked */
     CHECK_STR(feed(&fw, frame("P,3,2000,1000"), 0), frame("A,3"));
-    CHECK(fw.enabled == 1 && fw.out_us[0] == 1500 && fw.out_us[1] == 1500);
+    CHECK(fw.enabled == 1 && fw.out_us[0] == 2000 && fw.out_us[1] == 1000);
     ikfw_step(&fw);
-    CHECK(fw.out_us[0] == 1600 && fw.out_us[1] == 1400);
+    CHECK(fw.out_us[0] == 2000 && fw.out_us[1] == 1000);
+    /* from then on every pose is slew-limited: one step of 100 per frame */
+    CHECK_STR(feed(&fw, frame("P,4,1500,1500"), 0), frame("A,4"));
+    CHECK(fw.out_us[0] == 2000 && fw.out_us[1] == 1000);
+    ikfw_step(&fw);
+    CHECK(fw.out_us[0] == 1900 && fw.out_us[1] == 1100);
     make2(&fw, IKFW_HOLD);
     /* "READY,2,test-fw" -> 0x53 (computed by the independent encoder below) */
     CHECK(ikfw_ready(&fw, out, sizeof out) == strlen("$READY,2,test-fw*53\n"));
@@ -150,12 +157,13 @@ static void test_init_home_pose_and_ready(void)
     CHECK_STR(out, frame("READY,2,test-fw"));
 
     ikfw_default_config(&cfg, 3);
-    cfg.home_us[1] = 900;
+    cfg.min_us[1] = 1000;
     CHECK(ikfw_init(&fw, &cfg) == 0);
-    CHECK(fw.out_us[0] == 1500 && fw.out_us[1] == 900 && fw.out_us[2] == 1500);
-    /* stepping at home goes nowhere */
-    ikfw_step(&fw);
-    CHECK(fw.out_us[1] == 900);
+    CHECK(fw.out_us[0] == 1500 && fw.out_us[1] == 1750 && fw.out_us[2] == 1500);
+    CHECK(fw.enabled == 0);
+    /* a pose at the edge of the narrower range is taken as is */
+    CHECK_STR(feed(&fw, frame("P,1,500,1000,2500"), 0), frame("A,1"));
+    CHECK(fw.out_us[0] == 500 && fw.out_us[1] == 1000 && fw.out_us[2] == 2500);
 
     /* bad configs are refused and leave the outputs disabled */
     ikfw_default_config(&cfg, 0);
@@ -163,7 +171,7 @@ static void test_init_home_pose_and_ready(void)
     ikfw_default_config(&cfg, IKFW_MAX_CHANNELS + 1);
     CHECK(ikfw_init(&fw, &cfg) == -1 && fw.enabled == 0);
     ikfw_default_config(&cfg, 2);
-    cfg.home_us[1] = 2600;
+    cfg.min_us[1] = 2600; /* min > max */
     CHECK(ikfw_init(&fw, &cfg) == -1 && fw.enabled == 0);
     ikfw_default_config(&cfg, 2);
     cfg.firmware = "bad,name";
@@ -419,6 +427,7 @@ static void test_watchdog_hold(void)
     CHECK(ikfw_poll(&fw, 100000, out, sizeof out) == 0);
     CHECK(fw.armed == 0);
 
+    feed(&fw, frame("P,4,1500,1500"), 1000); /* the outputs start here */
     feed(&fw, "$P,5,1000,2000*4A\n", 1000);
     CHECK(fw.armed == 1);
     CHECK(ikfw_poll(&fw, 1000, out, sizeof out) == 0);
@@ -478,6 +487,7 @@ static void test_watchdog_release_and_stop(void)
     int i;
     current = __func__;
     make2(&fw, IKFW_RELEASE);
+    feed(&fw, frame("P,0,1500,1500"), 0);
     feed(&fw, frame("P,1,2000,1000"), 0);
     for (i = 0; i < 3; i++) ikfw_step(&fw); /* (1800, 1200) */
     CHECK(ikfw_poll(&fw, 500, out, sizeof out) > 0);
@@ -489,14 +499,17 @@ static void test_watchdog_release_and_stop(void)
     /* a heartbeat re-arms the watchdog but does not drive the servos again */
     CHECK_STR(feed(&fw, frame("H,2"), 550), frame("A,2"));
     CHECK(fw.enabled == 0 && fw.tripped == 0);
-    /* the next $P re-enables them and they slew on from where they were */
-    CHECK_STR(feed(&fw, frame("P,3,2000,1000"), 600), frame("A,3"));
-    CHECK(fw.enabled == 1);
+    /* the next $P re-enables them at its pose, as after boot (limp servos may
+     * have been moved; the host's pose is the only one that means anything) */
+    CHECK_STR(feed(&fw, frame("P,3,1700,1300"), 600), frame("A,3"));
+    CHECK(fw.enabled == 1 && fw.out_us[0] == 1700 && fw.out_us[1] == 1300);
+    /* and slews from there */
+    CHECK_STR(feed(&fw, frame("P,4,2000,1000"), 610), frame("A,4"));
     ikfw_step(&fw);
-    CHECK(fw.out_us[0] == 1900 && fw.out_us[1] == 1100);
+    CHECK(fw.out_us[0] == 1800 && fw.out_us[1] == 1200);
 
     /* stop in release mode: acked, released */
-    CHECK_STR(feed(&fw, frame("S,4"), 700), frame("A,4"));
+    CHECK_STR(feed(&fw, frame("S,5"), 700), frame("A,5"));
     CHECK(fw.enabled == 0 && fw.stopped == 1);
     /* the watchdog still watches; a trip after a stop changes nothing but is reported */
     CHECK(ikfw_poll(&fw, 1199, out, sizeof out) == 0);
@@ -504,11 +517,12 @@ static void test_watchdog_release_and_stop(void)
     CHECK_STR(out, frame("W,release"));
     CHECK(fw.enabled == 0);
     /* a $P after a stop moves again */
-    CHECK_STR(feed(&fw, frame("P,5,1500,1500"), 1300), frame("A,5"));
-    CHECK(fw.enabled == 1 && fw.stopped == 0);
+    CHECK_STR(feed(&fw, frame("P,6,1500,1500"), 1300), frame("A,6"));
+    CHECK(fw.enabled == 1 && fw.stopped == 0 && fw.out_us[0] == 1500);
 
     /* stop in hold mode: frozen mid-slew, still enabled */
     make2(&fw, IKFW_HOLD);
+    feed(&fw, frame("P,0,1500,1500"), 0);
     feed(&fw, frame("P,1,2000,1000"), 0);
     ikfw_step(&fw); /* (1600, 1400) */
     CHECK_STR(feed(&fw, frame("S,2"), 20), frame("A,2"));
@@ -542,6 +556,7 @@ static void test_slew_limit(void)
     int i;
     current = __func__;
     make2(&fw, IKFW_HOLD); /* 100 us per step */
+    feed(&fw, frame("P,0,1500,1500"), 0); /* the outputs start here */
     /* accepted immediately, applied over several steps */
     CHECK_STR(feed(&fw, frame("P,1,1950,1000"), 0), frame("A,1"));
     CHECK(fw.out_us[0] == 1500 && fw.out_us[1] == 1500);
@@ -654,7 +669,7 @@ int main(void)
 {
     test_checksum_by_hand();
     test_encode();
-    test_init_home_pose_and_ready();
+    test_init_and_first_pose();
     test_golden_frames();
     test_bad_checksum();
     test_single_bit_errors_never_apply();
