@@ -138,9 +138,27 @@ def _positive(name: str, value, allow_zero: bool = False) -> float:
     return float(value)
 
 
+def stop_on_terminate() -> None:
+    """Make SIGTERM and SIGHUP (``kill``, a closed terminal) stop like Ctrl-C, so the
+    e-stop is sent on the way out instead of leaving the servos to the device's watchdog."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return                       # signal handlers can only be set from the main thread
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    for name in ("SIGTERM", "SIGHUP"):
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), interrupt)
+
+
 def cmd_mirror(args) -> int:
     from .mirror import MAX_RATE_HZ, Mirror
 
+    stop_on_terminate()
     arm = get_arm(args.arm)
     if args.calibration:
         calibration, settings = load_calibration(args.calibration, arm)

@@ -2,8 +2,10 @@
 meet (missing, busy, permission denied, nothing listening) into errors that say what to do.
 
 URLs: a device path (``/dev/ttyUSB0``, ``COM3``) or a pyserial URL (``socket://host:port``,
-``loop://``, ``rfc2217://…``). Device paths are opened with ``exclusive=True`` (an flock on
-POSIX), so a second program cannot interleave bytes with ours.
+``loop://``, ``rfc2217://…``). Device paths are opened with ``exclusive=True`` (an advisory
+flock on POSIX): a second mirror, or any program that also takes the lock, is refused as
+busy. A program that opens the port without locking it (a terminal, ModemManager) is not
+stopped, and would read our replies: close it first.
 """
 
 from __future__ import annotations

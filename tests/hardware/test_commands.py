@@ -208,7 +208,8 @@ def test_ports(capsys):
     assert rc == 0 and out.strip().startswith("[")
 
 
-def test_ctrl_c_sends_the_estop(tmp_path):
+@pytest.mark.parametrize("how", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP])
+def test_ctrl_c_sends_the_estop(tmp_path, how):
     targets = tmp_path / "long.csv"
     rows = [f"{0.25 + 0.02 * math.sin(k / 20):.5f},{0.15 + 0.02 * math.cos(k / 20):.5f}"
             for k in range(3000)]                      # 30 s at 100 Hz: Ctrl-C comes first
@@ -226,7 +227,7 @@ def test_ctrl_c_sends_the_estop(tmp_path):
             if "ramping in" in line or not line:
                 break
         time.sleep(0.3)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(how)
         _, err = proc.communicate(timeout=10)
     finally:
         proc.kill()
