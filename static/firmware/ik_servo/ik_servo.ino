@@ -101,7 +101,9 @@ void loop()
     n = ikfw_poll(&fw, now, reply, sizeof reply);
     if (n) uart_write(reply, n);
 
-    if (servo_frame_started()) {
+    /* Step only when the widths can be handed over: a step whose widths were
+     * dropped would make the next frame move two slew steps at once. */
+    if (servo_frame_started() && servo_set_free()) {
         ikfw_step(&fw);
         servo_set(fw.out_us, fw.enabled);
     }

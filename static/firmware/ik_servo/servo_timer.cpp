@@ -199,6 +199,11 @@ uint8_t servo_frame_started(void)
     return f;
 }
 
+uint8_t servo_set_free(void)
+{
+    return !shadow_ready;
+}
+
 uint8_t servo_frame_pending(void)
 {
     return frame_flag;

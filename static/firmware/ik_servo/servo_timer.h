@@ -29,6 +29,9 @@ void servo_set(const uint16_t *pulse_us, uint8_t enabled);
 /* 1 once per 20 ms frame, when the frame's pulses start: time to step the slew. */
 uint8_t servo_frame_started(void);
 
+/* 1 if servo_set() would be taken: the ISR has picked up the last widths. */
+uint8_t servo_set_free(void);
+
 /* 1 if servo_frame_started() would return 1 (does not clear it). */
 uint8_t servo_frame_pending(void);
 
