@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 
 import numpy as np
@@ -218,7 +219,22 @@ def cmd_export_urdf(args) -> int:
 
 # --- parser ---------------------------------------------------------------------------------
 
+# What argparse should read as a negative number rather than an option: the decimal and
+# exponent forms float() takes (-5, -.5, -5., -1e-3, -3E+1), and -inf/-nan, which then get the
+# usual "must be finite". Python 3.10-3.13 count only -5 and -.5 (3.14 also the exponents), so
+# `--target 0 -1e-3` failed there as an unknown option.
+NEGATIVE_NUMBER = re.compile(r"-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?\Z|-(inf|infinity|nan)\Z",
+                             re.IGNORECASE)
+
+
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # A private attribute of argparse (3.10-3.14 all have it, used with .match); a version
+        # without it keeps argparse's own rule, and test_cli's negative-number test says so.
+        if hasattr(self, "_negative_number_matcher"):
+            self._negative_number_matcher = NEGATIVE_NUMBER
+
     def error(self, message: str):  # one line, exit 2, like every other bad input
         self.exit(EXIT_BAD_INPUT, f"ik-playground: {message} (see --help)\n")
 

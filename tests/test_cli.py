@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from playground.kinematics.arm import PRESETS
+from playground.kinematics.fk import fk_position
 
 
 def run(*args: str) -> subprocess.CompletedProcess:
@@ -140,12 +141,38 @@ def test_absurdly_far_target_stays_finite():
     (("solve", "--arm", "planar3", "--target", "0.2", "0.1", "--solver", "analytic"),
      "closed-form"),
     (("fk", "--arm", "planar2", "--q", "abc", "0"), "invalid float"),
+    # Negative non-finite values reach the same check instead of reading as unknown options.
+    (("fk", "--arm", "planar2", "--q", "0", "-inf"), "finite"),
+    (("solve", "--arm", "planar2", "--target", "0.2", "-nan"), "finite"),
+    (("solve", "--arm", "planar2", "--target", "0.2", "0.1", "--from", "-Infinity", "0"),
+     "finite"),
+    (("solve", "--arm", "arm6", "--target", "0.4", "0.1", "0.5", "--rpy", "0", "-inf", "0"),
+     "finite"),
 ])
 def test_bad_input_exits_with_one_line(args, says):
     proc = run(*args)
     assert proc.returncode == 2
     assert says in one_line_error(proc)
     assert proc.stdout == ""
+
+
+@pytest.mark.parametrize("text", ["-1e-3", "-5.", "-3e1", "-.5", "-5", "-2E+1", "-0e0"])
+def test_negative_numbers_in_every_float_form_are_values(text):
+    # argparse itself reads only -5 and -.5 as numbers; the rest looked like unknown options.
+    obj = ok_json("fk", "--arm", "planar2", "--q", "0", text)
+    assert obj["q_deg"] == [0.0, float(text)]
+
+
+def test_negative_scientific_numbers_reach_target_start_and_rpy():
+    obj = ok_json("solve", "--arm", "planar2", "--target", "-0.2", "-1e-3", "--from", "-3e1",
+                  "-5.")
+    assert obj["converged"]
+    tip = fk_position(PRESETS["planar2"], np.radians(obj["q_deg"]))
+    # q_deg is printed to 6 decimals: 1e-6° on 0.35 m of links moves the tip < 1e-8 m.
+    assert np.allclose(tip, [-0.2, -1e-3], atol=1e-6 + 1e-8)
+    pose = ok_json("solve", "--arm", "arm6", "--target", "0.4", "0.1", "0.5", "--rpy", "-1e1",
+                   "90", "-3e1", "--solver", "analytic")
+    assert pose["converged"] and pose["error_rad"] < 1e-9
 
 
 def test_metrics_json():
