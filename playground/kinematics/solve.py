@@ -86,7 +86,8 @@ def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
         raise InvalidInput(f"q0 must be one pose of {arm.dof} angles, got shape {current.shape}")
     stand_in, miss_msg = closest_target(arm, p, R)
     # The stand-in lies on the reach shell (within REACH_TOL_M), so it always has solutions.
-    solutions = analytic_solutions(arm, stand_in, R)
+    # Where a joint is undetermined (yaw on the axis, a straight wrist), keep the current one.
+    solutions = analytic_solutions(arm, stand_in, R, q_hint=current)
     prefer = "nearest" if branch == "all" else branch
     chosen = choose(arm, solutions, current=current, prefer=prefer)
     if chosen is None:

@@ -715,6 +715,29 @@ def test_selection_drops_solutions_outside_the_limits(name):
     assert some_dropped > 0
 
 
+def test_an_undetermined_joint_keeps_its_current_angle():
+    # desk3 with the tool on the yaw axis: every yaw reaches it, so the current yaw should
+    # stay. Shoulder 120° puts the elbow L1·cos 120° = −0.06 m off the axis; the forearm comes
+    # back when cos(shoulder + elbow) = 0.06 / L2.
+    arm = get_arm("desk3")
+    l1, l2 = arm.link_lengths_m[1:]
+    shoulder = np.radians(120.0)
+    elbow = np.arccos(-l1 * np.cos(shoulder) / l2) - shoulder
+    q0 = np.array([np.radians(45.0), shoulder, elbow])
+    p = fk_position(arm, q0)
+    assert np.hypot(p[0], p[1]) < 1e-12 and arm.within_limits(q0)
+    r = solve(arm, p, solver="analytic", q0=q0)
+    assert r.converged
+    np.testing.assert_allclose(r.q, q0, atol=1e-9)
+    # arm6 with a straight wrist (q5 = 0): only q4 + q6 is fixed by the pose, so q4 stays.
+    arm = get_arm("arm6")
+    q0 = np.radians([10.0, 20.0, -30.0, 40.0, 0.0, 60.0])
+    T = fk_pose(arm, q0)
+    r = solve(arm, T[:3, 3], T[:3, :3], solver="analytic", q0=q0)
+    assert r.converged
+    np.testing.assert_allclose(r.q, q0, atol=1e-9)
+
+
 def test_no_feasible_branch_is_reported_not_hidden():
     # desk3's elbow only bends to +30°, so for its home target no "down" (elbow ≥ 0) solution
     # within the limits exists: the result says so instead of quietly picking another branch.
