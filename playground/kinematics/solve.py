@@ -22,6 +22,7 @@ from .numeric import (
     NullSpaceObjective,
     SolverOptions,
     Status,
+    _keep_in_limits_one,
     check_target,
     closest_target,
     solve_numeric,
@@ -84,6 +85,9 @@ def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
     current = arm.home if q0 is None else check_q(arm, q0)
     if current.ndim != 1:
         raise InvalidInput(f"q0 must be one pose of {arm.dof} angles, got shape {current.shape}")
+    # Into range first, as a numeric start is: full-turn joints wrap (400° on a ±180° joint is
+    # 40°), the others clamp. Choosing "nearest" to an angle turns away would pick at random.
+    current = np.array(_keep_in_limits_one(arm, current.tolist()))
     stand_in, miss_msg = closest_target(arm, p, R)
     # The stand-in lies on the reach shell (within REACH_TOL_M), so it always has solutions.
     # Where a joint is undetermined (yaw on the axis, a straight wrist), keep the current one.

@@ -4,6 +4,7 @@ and the analytic path through the same entry point."""
 from __future__ import annotations
 
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -736,6 +737,29 @@ def test_an_undetermined_joint_keeps_its_current_angle():
     r = solve(arm, T[:3, 3], T[:3, :3], solver="analytic", q0=q0)
     assert r.converged
     np.testing.assert_allclose(r.q, q0, atol=1e-9)
+
+
+def test_a_start_outside_the_limits_is_brought_into_range_before_choosing():
+    # planar2's joints turn a full circle (±180°), so θ1 + k·360° is the same start as θ1:
+    # from near the down branch, every such start must choose down.
+    arm = get_arm("planar2")
+    q_down = np.radians([30.0, 45.0])
+    p = fk_position(arm, q_down)
+    for turns in (0, 1, 3, -5, 1000):
+        q0 = q_down + np.radians([10.0 + 360.0 * turns, 0.0])
+        r = solve(arm, p, solver="analytic", q0=q0)
+        assert r.converged and r.branch == "down", (turns, r.message)
+        np.testing.assert_allclose(r.q, q_down, atol=1e-9)
+    # An absurd start is still a start (wrapped), with no overflow on the way.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for q0 in ([1e308, 0.0], [-1e308, 1e308]):
+            assert solve(arm, p, solver="analytic", q0=q0).converged
+        # desk3's joints do not turn a full circle: a start beyond a limit clamps to it.
+        desk3 = get_arm("desk3")
+        q = np.radians([20.0, 60.0, -90.0])
+        r = solve(desk3, fk_position(desk3, q), solver="analytic", q0=[1e308, 1e308, -1e308])
+        assert r.converged and desk3.within_limits(r.q)
 
 
 def test_no_feasible_branch_is_reported_not_hidden():
