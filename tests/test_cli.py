@@ -138,6 +138,8 @@ def test_absurdly_far_target_stays_finite():
     (("solve", "--arm", "scara", "--target", "0.1", "0.1"), "planar2, planar3, desk3, arm6"),
     (("solve", "--arm", "planar2", "--target", "0.2", "0.1", "--lambda", "-1"), "lam"),
     (("solve", "--arm", "planar2", "--target", "0.2", "0.1", "--max-iter", "0"), "max_iter"),
+    (("solve", "--arm", "planar2", "--target", "0.25", "0.15", "--solver", "dls", "--lambda",
+      "1e308"), "lam must be at most 1000 m, got 1e+308"),
     (("solve", "--arm", "planar3", "--target", "0.2", "0.1", "--solver", "analytic"),
      "closed-form"),
     (("fk", "--arm", "planar2", "--q", "abc", "0"), "invalid float"),

@@ -51,6 +51,9 @@ from .rotations import rotation_error
 from .workspace import reach_of, safe_norm, unreachable_message, wrist_reach_of
 
 SOLVERS = ("pinv", "dls", "adaptive")
+MAX_DAMPING_M = 1e3
+"""The largest λ, λ_max or σ0 accepted [m]: far beyond the singular values [m/rad] of any arm
+the size of a room, and small enough that λ² can never overflow."""
 
 
 class Status(str, Enum):
@@ -84,6 +87,10 @@ class SolverOptions:
             v = getattr(self, name)
             if not (_is_real(v) and np.isfinite(v) and v >= 0):
                 raise InvalidInput(f"{name} must be a finite number ≥ 0, got {v!r}")
+        for name in ("lam", "sigma0", "lam_max"):
+            v = getattr(self, name)
+            if v > MAX_DAMPING_M:   # beyond any arm's σ, and λ² must stay finite
+                raise InvalidInput(f"{name} must be at most {MAX_DAMPING_M:g} m, got {v!r}")
         if self.tol_m <= 0 or self.tol_rad <= 0:
             raise InvalidInput(f"tolerances must be > 0, got tol_m={self.tol_m}, "
                                f"tol_rad={self.tol_rad}")
