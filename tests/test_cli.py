@@ -140,6 +140,8 @@ def test_absurdly_far_target_stays_finite():
     (("solve", "--arm", "planar2", "--target", "0.2", "0.1", "--max-iter", "0"), "max_iter"),
     (("solve", "--arm", "planar2", "--target", "0.25", "0.15", "--solver", "dls", "--lambda",
       "1e308"), "lam must be at most 1000 m, got 1e+308"),
+    (("solve", "--arm", "planar2", "--target", "0.3", "0.2", "--tol", "1e300"),
+     "at most 0.01 m and 0.1 rad (a looser one calls a miss converged), got tol_m=1e+300"),
     (("solve", "--arm", "planar3", "--target", "0.2", "0.1", "--solver", "analytic"),
      "closed-form"),
     (("fk", "--arm", "planar2", "--q", "abc", "0"), "invalid float"),

@@ -32,6 +32,7 @@ from ..kinematics.fk import fk_pose
 from ..kinematics.kernel import kernel_for
 from ..kinematics.metrics import metrics
 from ..kinematics.numeric import (
+    MAX_TOL_M,
     IKResult,
     NullSpaceObjective,
     SolverOptions,
@@ -711,9 +712,9 @@ def _whole(lo: int, hi: int):
 
 
 def _tolerance(v):
-    """a tolerance like '1e-6 m' between 1e-12 m and 0.1 m"""
+    """a tolerance like '1e-6 m' between 1e-12 m and 0.01 m"""
     x = float(str(v).split()[0])
-    if not (1e-12 <= x <= 0.1):
+    if not (1e-12 <= x <= MAX_TOL_M):   # the loosest the solver accepts
         raise ValueError(v)
     return x
 

@@ -54,6 +54,10 @@ SOLVERS = ("pinv", "dls", "adaptive")
 MAX_DAMPING_M = 1e3
 """The largest λ, λ_max or σ0 accepted [m]: far beyond the singular values [m/rad] of any arm
 the size of a room, and small enough that λ² can never overflow."""
+MAX_TOL_M = 1e-2
+MAX_TOL_RAD = 0.1
+"""The loosest tolerances accepted: 1 cm, and 0.1 rad (the same at the stall rule's 0.1 m/rad).
+Beyond them "converged" would say little about where the tool is."""
 
 
 class Status(str, Enum):
@@ -94,6 +98,10 @@ class SolverOptions:
         if self.tol_m <= 0 or self.tol_rad <= 0:
             raise InvalidInput(f"tolerances must be > 0, got tol_m={self.tol_m}, "
                                f"tol_rad={self.tol_rad}")
+        if self.tol_m > MAX_TOL_M or self.tol_rad > MAX_TOL_RAD:
+            raise InvalidInput(f"tolerances must be at most {MAX_TOL_M:g} m and {MAX_TOL_RAD:g} "
+                               f"rad (a looser one calls a miss converged), got "
+                               f"tol_m={self.tol_m!r}, tol_rad={self.tol_rad!r}")
         if self.dq_ref_rad <= 0:   # the adaptive law divides by it
             raise InvalidInput(f"dq_ref_rad must be > 0, got {self.dq_ref_rad!r}")
         cap = self.max_step_rad

@@ -623,6 +623,7 @@ WIRE_VALUES = {
     "lambda-negative": ("λ", -1.0),
     "max-iterations-0": ("max iterations", 0),
     "tolerance-nan": ("tolerance", "nan m"),
+    "tolerance-loose": ("tolerance", "0.05 m"),    # the solver accepts at most 1 cm
     "unknown-arm": ("arm", "no-such-arm"),
 }
 

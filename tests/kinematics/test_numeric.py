@@ -404,6 +404,8 @@ BAD_OPTIONS = [
     ("stall_iter", 1.5), ("restarts", -1), ("restarts", 0.5), ("max_iter", True),
     # λ² of these overflowed to inf (an OverflowError in the float path).
     ("lam", 1e308), ("lam_max", 1e200), ("sigma0", 1e300), ("lam", 1000.001),
+    # "converged" with a 0.1 m error says nothing.
+    ("tol_m", 1e300), ("tol_m", 0.0100001), ("tol_rad", 0.11), ("tol_rad", 1e300),
 ]
 
 
@@ -420,7 +422,7 @@ def test_solver_options_reject_bad_values(field, value):
 def test_solver_options_accept_sensible_values():
     SolverOptions(lam=0.0, max_step_rad=None, restarts=0)
     SolverOptions(solver="dls", lam=numeric.MAX_DAMPING_M, lam_max=numeric.MAX_DAMPING_M,
-                  sigma0=numeric.MAX_DAMPING_M)
+                  sigma0=numeric.MAX_DAMPING_M, tol_m=1e-2, tol_rad=0.1)
     SolverOptions(solver="pinv", lam=np.float64(0.01), max_iter=np.int64(5), max_step_rad=0.1,
                   stall_iter=1, restarts=3, sigma0=0.0, lam_max=0.0)
 
