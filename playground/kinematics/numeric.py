@@ -112,6 +112,10 @@ class SolverOptions:
             v = getattr(self, name)
             if not (_is_real(v) and np.isfinite(v) and int(v) == v and v >= least):
                 raise InvalidInput(f"{name} must be a whole number ≥ {least}, got {v!r}")
+            object.__setattr__(self, name, int(v))   # 5.0 is a whole number; range() wants 5
+        if self.restarts > SEED_TABLE_SIZE:   # each restart starts from its own seed pose
+            raise InvalidInput(f"restarts must be at most {SEED_TABLE_SIZE} (the seed poses "
+                               f"there are), got {self.restarts}")
 
 
 def _is_real(v) -> bool:

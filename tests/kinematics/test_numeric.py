@@ -406,6 +406,7 @@ BAD_OPTIONS = [
     ("lam", 1e308), ("lam_max", 1e200), ("sigma0", 1e300), ("lam", 1000.001),
     # "converged" with a 0.1 m error says nothing.
     ("tol_m", 1e300), ("tol_m", 0.0100001), ("tol_rad", 0.11), ("tol_rad", 1e300),
+    ("restarts", numeric.SEED_TABLE_SIZE + 1),
 ]
 
 
@@ -419,10 +420,23 @@ def test_solver_options_reject_bad_values(field, value):
         (field == "solver" and "solver" in text), text
 
 
+def test_whole_numbers_given_as_floats_are_taken_as_ints():
+    # The checks accept 5.0 as a whole number; the loops need it as an int to run at all.
+    opts = SolverOptions(solver="pinv", max_iter=5.0, stall_iter=np.float64(3.0), restarts=2.0)
+    assert (opts.max_iter, opts.stall_iter, opts.restarts) == (5, 3, 2)
+    assert all(type(v) is int for v in (opts.max_iter, opts.stall_iter, opts.restarts))
+    arm = get_arm("desk3")
+    r = solve_numeric(arm, (0.0, 0.0, 0.0), options=opts)     # held at a limit: all 3 starts
+    assert r.status is Status.JOINT_LIMITS and isinstance(r.iterations, int)
+    b = solve_numeric_batch(arm, [(0.0, 0.0, 0.0)], options=opts)
+    assert not b.converged[0]
+
+
 def test_solver_options_accept_sensible_values():
     SolverOptions(lam=0.0, max_step_rad=None, restarts=0)
     SolverOptions(solver="dls", lam=numeric.MAX_DAMPING_M, lam_max=numeric.MAX_DAMPING_M,
-                  sigma0=numeric.MAX_DAMPING_M, tol_m=1e-2, tol_rad=0.1)
+                  sigma0=numeric.MAX_DAMPING_M, tol_m=1e-2, tol_rad=0.1,
+                  restarts=numeric.SEED_TABLE_SIZE)
     SolverOptions(solver="pinv", lam=np.float64(0.01), max_iter=np.int64(5), max_step_rad=0.1,
                   stall_iter=1, restarts=3, sigma0=0.0, lam_max=0.0)
 
