@@ -24,6 +24,7 @@ from .kinematics.solve import ALL_SOLVERS, BRANCH_CHOICES, DEFAULT_SOLVER, defau
 
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
+BENCH_MAX_N = 1_000_000
 
 
 def _finite_or_none(x):
@@ -188,6 +189,11 @@ def cmd_bench(args) -> int:
     arms = list(bench.ALL_ARMS) if args.arm == "all" else [get_arm(args.arm).name]
     if args.n < 10:
         raise InvalidInput(f"--n must be at least 10 (a p99 needs samples), got {args.n}")
+    if args.n > BENCH_MAX_N:
+        raise InvalidInput(f"--n must be at most {BENCH_MAX_N:,} targets per arm (the batched "
+                           f"solves hold them all in memory), got {args.n:,}")
+    if args.seed < 0:
+        raise InvalidInput(f"--seed must be a whole number ≥ 0, got {args.seed}")
     rows = bench.run(arms, args.n, args.seed)
     _emit(bench.rows_as_dicts(rows), args.json, bench.format_rows(rows))
     return 0
@@ -310,8 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmark every solver on random reachable targets")
     p.add_argument("--arm", default="all", help=f"all, or one of: {', '.join(PRESETS)}")
-    p.add_argument("--n", type=int, default=10_000)
-    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--n", type=int, default=10_000,
+                   help=f"targets per arm, 10 to {BENCH_MAX_N:,} (default 10,000)")
+    p.add_argument("--seed", type=int, default=1, help="random seed, ≥ 0 (default 1)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_bench)
 

@@ -227,6 +227,17 @@ def test_bench_reports_success_rates():
     assert proc.returncode == 2 and "at least 10" in one_line_error(proc)
 
 
+@pytest.mark.parametrize("args, says", [
+    (("--seed", "-1"), "--seed must be a whole number ≥ 0, got -1"),
+    (("--n", "1000000000000"), "--n must be at most 1,000,000 targets per arm"),
+    (("--n", "1000001"), "got 1,000,001"),
+])
+def test_bench_refuses_a_bad_seed_or_size_before_running(args, says):
+    proc = run("bench", "--arm", "planar2", *args)
+    assert proc.returncode == 2 and says in one_line_error(proc)
+    assert proc.stdout == ""
+
+
 def test_export_urdf_round_trips_every_preset(tmp_path):
     from playground.kinematics.arm import PRESETS as presets
     from playground.kinematics.fk import fk_pose
