@@ -238,6 +238,16 @@ def test_bench_refuses_a_bad_seed_or_size_before_running(args, says):
     assert proc.stdout == ""
 
 
+@pytest.mark.parametrize("port", ["70000", "-5", "65536"])
+def test_serve_refuses_a_port_out_of_range_before_starting(port):
+    # viser failed on its own thread and the process hung; now it must end at once.
+    proc = subprocess.run([sys.executable, "-m", "playground.cli", "serve", "--port", port],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert f"port must be 1 to 65535 (or 0 for any free port), got {port}" in \
+        one_line_error(proc)
+
+
 def test_export_urdf_round_trips_every_preset(tmp_path):
     from playground.kinematics.arm import PRESETS as presets
     from playground.kinematics.fk import fk_pose

@@ -16,6 +16,7 @@ from pathlib import Path
 import viser
 
 from ..kinematics.arm import PRESETS, get_arm, register_arm
+from ..kinematics.errors import InvalidInput
 from .session import Session
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
@@ -88,6 +89,9 @@ class Playground:
                  urdf: str | None = None, tip_link: str | None = None,
                  mirror: str | None = None, calibration: str | None = None,
                  mirror_device: str = "firmware"):
+        # viser fails on its own thread for a bad port, and the server then never starts.
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise InvalidInput(f"port must be 1 to 65535 (or 0 for any free port), got {port!r}")
         self.urdf_paths: dict[str, Path] = {}
         if urdf is not None:
             from ..robots import arm_from_urdf
