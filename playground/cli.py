@@ -116,7 +116,10 @@ def cmd_solve(args) -> int:
     if args.lam is not None:
         changes["lam"] = args.lam
     if args.max_step is not None:
-        changes["max_step_rad"] = args.max_step if args.max_step > 0 else None
+        if not (args.max_step == 0 or 0 < args.max_step < math.inf):
+            raise InvalidInput(f"--max-step must be 0 (no cap) or a finite number of radians "
+                               f"> 0, got {args.max_step}")
+        changes["max_step_rad"] = None if args.max_step == 0 else args.max_step
     if args.restarts is not None:
         changes["restarts"] = args.restarts
     solver = args.solver
