@@ -474,7 +474,9 @@ class Session:
                                            obstacle_m=s.obstacle_m[: arm.position_dim])
         opts = _options(solver, s.lam, s.tol_m, s.max_iter)
         try:
-            result = solve(arm, position, rotation, solver=solver, q0=start, branch=s.branch,
+            # The branch control stays set across solvers; only the closed form takes it.
+            branch = s.branch if solver == "analytic" else "nearest"
+            result = solve(arm, position, rotation, solver=solver, q0=start, branch=branch,
                            options=opts, objective=objective, history=solver != "analytic")
         except PlaygroundError as exc:  # e.g. a branch this arm doesn't have: say so, hold
             result = IKResult(status=Status.NOT_CONVERGED, q=start.copy(), iterations=0,

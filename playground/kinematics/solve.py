@@ -57,11 +57,15 @@ def solve(arm: Arm, position, rotation=None, *, solver: str = DEFAULT_SOLVER, q0
 
     ``branch`` applies to analytic solves: ``nearest`` (to ``q0``), a branch name, or ``all``
     (every solution listed in the result; ``q`` is the nearest one). Numeric solves start
-    from ``q0`` (the home pose by default).
+    from ``q0`` (the home pose by default) and end where that leads, so for them only
+    ``nearest`` is accepted.
     """
     if solver not in ALL_SOLVERS:
         raise InvalidInput(f"unknown solver {solver!r}; expected one of {', '.join(ALL_SOLVERS)}")
     if solver != "analytic":
+        if branch != "nearest":
+            raise InvalidInput(f"branch {branch!r} needs the analytic solver; {solver} follows "
+                               f"its start pose (q0, --from), so its only branch is 'nearest'")
         opts = options or default_options(solver)
         if opts.solver != solver:
             opts = with_options(opts, solver=solver)

@@ -234,6 +234,18 @@ def test_branch_up_gives_the_other_elbow(playground, browser):
     assert_q(r, PLANAR2, q_down, what="down branch")
 
 
+def test_a_branch_left_set_does_not_stop_a_numeric_solver(playground, browser):
+    # The branch control stays on "up" when the solver changes; numeric solvers don't take a
+    # branch (the core refuses one), so the session must not pass it on.
+    b = browser()
+    b.wait_readout()
+    b.set_value("branch", "up")
+    b.set_value("solver", "pseudoinverse")
+    r = drag_and_wait(b, (0.22, 0.15, 0.0))
+    assert r["ro-status"] == "converged", r.cells
+    assert residual_mm(r) <= TOL_M * 1e3
+
+
 # --- out of reach ----------------------------------------------------------------------------
 
 @pytest.mark.parametrize("solver", ["analytic", "adaptive DLS"])

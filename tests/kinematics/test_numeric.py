@@ -782,6 +782,16 @@ def test_a_start_outside_the_limits_is_brought_into_range_before_choosing():
         assert r.converged and desk3.within_limits(r.q)
 
 
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_numeric_solvers_refuse_a_branch_they_would_ignore(solver):
+    # pinv from home ends on the down elbow whatever branch was asked for: say so instead.
+    arm = get_arm("planar2")
+    for branch in ("up", "down", "all", "bogus"):
+        with pytest.raises(InvalidInput, match=f"branch '{branch}' needs the analytic solver"):
+            solve(arm, (0.1, 0.2), solver=solver, branch=branch)
+    assert solve(arm, (0.1, 0.2), solver=solver, branch="nearest").converged
+
+
 def test_no_feasible_branch_is_reported_not_hidden():
     # desk3's elbow only bends to +30°, so for its home target no "down" (elbow ≥ 0) solution
     # within the limits exists: the result says so instead of quietly picking another branch.
