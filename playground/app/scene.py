@@ -7,12 +7,15 @@ nodes of one client. Nothing here solves anything.
 from __future__ import annotations
 
 import math
+from functools import partial
+from pathlib import Path
 
 import numpy as np
 import viser
 from viser import _messages
 
 from ..kinematics.arm import Arm
+from ..kinematics.errors import InvalidInput
 from ..kinematics.rotations import matrix_to_wxyz
 
 LINK_COLORS = ((52, 120, 246), (234, 88, 12), (22, 163, 74), (147, 51, 234), (219, 39, 119),
@@ -181,14 +184,36 @@ class ArmVisual:
         self.root.remove()
 
 
+def load_urdf_model(path: Path):
+    """The URDF as viser's URDF helper reads it (yourdfpy, visual meshes, no collision ones).
+
+    yourdfpy is stricter than :mod:`playground.robots.urdf` in places (``effort="abc"``), so a
+    server calls this once before serving: a failure is one InvalidInput line, not an error in
+    every tab that connects.
+    """
+    import yourdfpy
+
+    path = Path(path)
+    try:
+        return yourdfpy.URDF.load(path, build_scene_graph=True, load_meshes=True,
+                                  build_collision_scene_graph=False, load_collision_meshes=False,
+                                  filename_handler=partial(yourdfpy.filename_handler_magic,
+                                                           dir=path.parent))
+    except Exception as exc:  # whatever yourdfpy raises, a tab could not draw this file
+        detail = " ".join(str(exc).split()) or type(exc).__name__
+        raise InvalidInput(f"{path}: viser's URDF viewer (yourdfpy) cannot read it: "
+                           f"{detail}") from None
+
+
 class UrdfView:
     """A URDF's own meshes, drawn by viser's URDF helper and posed like the solved arm."""
 
     def __init__(self, client: viser.ClientHandle, arm: Arm, path):
         from viser.extras import ViserUrdf
 
+        model = load_urdf_model(path)
         self.root = client.scene.add_frame("/urdf", show_axes=False)
-        self.view = ViserUrdf(client, path, root_node_name="/urdf")
+        self.view = ViserUrdf(client, model, root_node_name="/urdf")
         names = list(self.view.get_actuated_joint_names())
         self.index = [names.index(n) if n in names else -1 for n in arm.joint_names]
         self.cfg = np.zeros(len(names))

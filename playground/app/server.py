@@ -17,6 +17,7 @@ import viser
 
 from ..kinematics.arm import PRESETS, get_arm, register_arm
 from ..kinematics.errors import InvalidInput
+from .scene import load_urdf_model
 from .session import Session
 
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
@@ -97,6 +98,7 @@ class Playground:
             from ..robots import arm_from_urdf
 
             arm = arm_from_urdf(Path(urdf), tip_link)
+            load_urdf_model(Path(urdf))  # as each tab's scene will: fail here, not per tab
             if arm.name not in PRESETS or PRESETS[arm.name] is not arm:
                 register_arm(arm)
             self.urdf_paths[arm.name] = Path(urdf).resolve()

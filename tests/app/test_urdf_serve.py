@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from playground.kinematics.arm import PRESETS, get_arm
+from playground.kinematics.errors import InvalidInput
 from playground.kinematics.fk import fk_pose
-from playground.robots import arm_to_urdf
+from playground.robots import arm_from_urdf, arm_to_urdf
 
 from .wsclient import FakeBrowser, numbers
 
@@ -33,3 +35,21 @@ def test_a_urdf_arm_is_served_solved_and_drawn(make_playground, tmp_path):
             assert r["ro-status"] == "converged"
     finally:
         PRESETS.pop("urdfdesk", None)
+
+
+def test_a_urdf_viser_cannot_read_fails_before_serving(make_playground, tmp_path):
+    # Our loader ignores <limit effort>; yourdfpy (viser's URDF helper) parses it as a float.
+    # Served as it was, every tab's connect raised and nothing was ever drawn.
+    text = arm_to_urdf(get_arm("desk3")).replace('robot name="desk3"', 'robot name="badeffort"')
+    text = text.replace('effort="1"', 'effort="abc"', 1)
+    path = tmp_path / "badeffort.urdf"
+    path.write_text(text)
+    assert arm_from_urdf(path).name == "badeffort"      # the kinematics side takes it
+    try:
+        with pytest.raises(InvalidInput) as info:
+            make_playground(urdf=str(path))
+        message = str(info.value)
+        assert "\n" not in message and str(path) in message and "'abc'" in message
+        assert "badeffort" not in PRESETS                # refused before it was registered
+    finally:
+        PRESETS.pop("badeffort", None)
