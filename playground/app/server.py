@@ -11,11 +11,12 @@ import sys
 import threading
 import time
 import traceback
+from dataclasses import replace
 from pathlib import Path
 
 import viser
 
-from ..kinematics.arm import PRESETS, get_arm, register_arm
+from ..kinematics.arm import BUILT_IN, PRESETS, get_arm, register_arm
 from ..kinematics.errors import InvalidInput
 from .scene import load_urdf_model
 from .session import Session
@@ -99,6 +100,10 @@ class Playground:
 
             arm = arm_from_urdf(Path(urdf), tip_link)
             load_urdf_model(Path(urdf))  # as each tab's scene will: fail here, not per tab
+            if arm.name in BUILT_IN:     # e.g. a preset written by export-urdf, loaded back
+                taken, arm = arm.name, replace(arm, name=f"{arm.name}-urdf")
+                print(f"ik-playground: {urdf} names its robot {taken!r}, a built-in preset; "
+                      f"serving it as {arm.name!r}", file=sys.stderr)
             if arm.name not in PRESETS or PRESETS[arm.name] is not arm:
                 register_arm(arm)
             self.urdf_paths[arm.name] = Path(urdf).resolve()

@@ -53,3 +53,23 @@ def test_a_urdf_viser_cannot_read_fails_before_serving(make_playground, tmp_path
         assert "badeffort" not in PRESETS                # refused before it was registered
     finally:
         PRESETS.pop("badeffort", None)
+
+
+def test_an_exported_preset_is_served_back_under_its_own_name(make_playground, tmp_path, capsys):
+    # export-urdf --arm desk3 writes <robot name="desk3">; loading that back must not clash
+    # with the built-in desk3 (nor replace it).
+    path = tmp_path / "d.urdf"
+    path.write_text(arm_to_urdf(get_arm("desk3")))
+    built_in = get_arm("desk3")
+    try:
+        app = make_playground(urdf=str(path))
+        assert app.arm_name == "desk3-urdf" and get_arm("desk3") is built_in
+        assert "serving it as 'desk3-urdf'" in capsys.readouterr().err
+        arm = get_arm("desk3-urdf")
+        assert arm.joint_names == built_in.joint_names
+        with FakeBrowser(app.port) as b:
+            r = b.wait_readout(lambda r: r["ro-status"] == "converged")
+            assert np.allclose(numbers(r["ro-target"]), fk_pose(arm, arm.home)[:3, 3], atol=5e-5)
+            assert any(name.startswith("/urdf/") for name in b.nodes)
+    finally:
+        PRESETS.pop("desk3-urdf", None)
