@@ -336,6 +336,13 @@ MALFORMED = [
     (_robot(LINKS_AB + '<joint name="f" type="fixed"><parent link="a"/><child link="b"/>'
             '</joint>'), r"no revolute or continuous joint between 'a' and 'b'"),
     (_robot('<link/>'), r"a <link> element has no name attribute"),
+    # Finite but hostile: the reach and FK became inf, the seed table's uniform() overflowed.
+    (_robot(LINKS_AB + _rev(extra='<origin xyz="1e308 0 0"/>')),
+     r"joint 'j': <origin xyz='1e308 0 0'> must lie within ±1000 m of its parent link"),
+    (_robot(LINKS_AB + _rev(extra='<origin xyz="0 0 -1000.5"/>')), r"within ±1000 m"),
+    (_robot(LINKS_AB + _rev(limit='<limit lower="-1e308" upper="1e308"/>')),
+     r"revolute joint 'j': limits \[-1e\+308, 1e\+308\] rad must lie within ±12.5664 rad"),
+    (_robot(LINKS_AB + _rev(limit='<limit lower="0" upper="12.6"/>')), r"within ±12.5664 rad"),
 ]
 
 
@@ -351,3 +358,18 @@ def test_a_good_minimal_urdf_loads():
     assert arm.dof == 1 and arm.name == "bad"
     # The tool sits on the joint: the reach shell is a single point.
     assert arm.reach.outer_m == 0.0
+
+
+def test_offsets_and_limits_at_the_bounds_load_and_stay_finite():
+    four_pi = repr(4 * np.pi)
+    text = _robot('<link name="a"/><link name="b"/><link name="c"/>'
+                  + _rev(limit=f'<limit lower="-{four_pi}" upper="{four_pi}"/>',
+                         extra='<origin xyz="1000 -1000 1000"/>')
+                  + '<joint name="t" type="fixed"><parent link="b"/><child link="c"/>'
+                    '<origin xyz="-1000 0 1000"/></joint>')
+    arm = arm_from_urdf(text)
+    # The tool turns about the joint's z axis at (1000, −1000, 1000) on a (−1000, 0, 1000) arm.
+    assert arm.reach.outer_m == pytest.approx(1000 * np.sqrt(2), rel=1e-12)
+    assert np.allclose(fk_position(arm, [np.pi]), (2000.0, -1000.0, 2000.0), rtol=1e-12)
+    r = solve(arm, fk_position(arm, [2.0]), solver="pinv")
+    assert r.converged and np.all(np.isfinite(r.q))

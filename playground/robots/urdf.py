@@ -23,7 +23,10 @@ Import — :func:`arm_from_urdf` rules (every failure raises
 * The chain runs from the root link to ``tip_link``; by default the tree's only leaf link. With
   several leaves (a gripper's fingers, a camera mount) the error lists them: pass one.
   Joints off the chain are ignored, whatever their type.
-* On the chain, ``revolute`` joints need ``<limit lower=… upper=…>`` [rad] with lower < upper;
+* Origins lie within ±1000 m of their parent link in each coordinate (``MAX_OFFSET_M``), so
+  the reach and FK stay finite.
+* On the chain, ``revolute`` joints need ``<limit lower=… upper=…>`` [rad] with lower < upper,
+  both within ±4π (two turns either way, ``MAX_LIMIT_RAD``);
   ``continuous`` joints get limits ±π (a range of a full turn, which the numeric solvers treat
   as wrapping, so the joint turns freely); ``fixed`` joints are folded into the next movable
   joint's origin, or into the tool transform after the last one. ``prismatic``, ``floating``
@@ -72,6 +75,13 @@ BASE_RADIUS_M = 0.03
 BASE_HEIGHT_M = 0.02
 EFFORT_NM = 1.0
 """URDF requires an effort limit; the playground does not model torque, so this is nominal."""
+
+MAX_OFFSET_M = 1e3
+"""The largest origin coordinate accepted [m]: beyond any arm's size, and far enough from
+float overflow that the reach (a sum of offsets) and FK stay finite."""
+MAX_LIMIT_RAD = 4 * np.pi
+"""The largest joint limit magnitude accepted [rad]: two turns either way (wider than any
+real joint), which keeps the range finite for the random seed poses drawn within it."""
 
 _ON_AXIS_TOL_M = 1e-9
 _PLANAR_TOL = 1e-9
@@ -279,6 +289,9 @@ def _joint(el: ET.Element) -> _UrdfJoint:
     origin_el = el.find("origin")
     what = f"joint {name!r}"
     xyz = _floats(origin_el, "xyz", 3, (0.0, 0.0, 0.0), what)
+    if np.max(np.abs(xyz)) > MAX_OFFSET_M:
+        raise InvalidInput(f"{what}: <origin xyz={origin_el.get('xyz')!r}> must lie within "
+                           f"±{MAX_OFFSET_M:g} m of its parent link in each coordinate")
     rpy = _floats(origin_el, "rpy", 3, (0.0, 0.0, 0.0), what)
     axis = _floats(el.find("axis"), "xyz", 3, (1.0, 0.0, 0.0), what)   # URDF's default axis
     if jtype in ("revolute", "continuous", "prismatic") and np.linalg.norm(axis) < 1e-9:
@@ -305,6 +318,9 @@ def _limits(j: _UrdfJoint) -> tuple[float, float]:
     if not lo < hi:
         raise InvalidInput(f"revolute joint {j.name!r}: lower limit {lo} rad must be below "
                            f"upper limit {hi} rad")
+    if max(-lo, hi) > MAX_LIMIT_RAD:
+        raise InvalidInput(f"revolute joint {j.name!r}: limits [{lo}, {hi}] rad must lie "
+                           f"within ±{MAX_LIMIT_RAD:.6g} rad (two turns either way)")
     return lo, hi
 
 
