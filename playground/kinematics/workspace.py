@@ -61,7 +61,10 @@ def _check(shell: Reach, point: np.ndarray) -> ReachCheck:
     d = point - center
     dist = safe_norm(d)
     if dist > shell.outer_m + REACH_TOL_M:
-        closest = center + d * (shell.outer_m / dist)
+        # Scale by the largest coordinate first: beyond ~1.3e308 m the norm saturates at the
+        # largest float, and d · (outer / dist) would fall short of the shell.
+        unit = d / float(np.max(np.abs(d)))
+        closest = center + unit * (shell.outer_m / safe_norm(unit))
         return ReachCheck(False, "beyond", dist - shell.outer_m, shell.outer_m, dist, closest)
     if dist < shell.inner_m - REACH_TOL_M:
         # Inside the hole: push out radially (any direction works at the very center).

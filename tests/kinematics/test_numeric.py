@@ -30,6 +30,7 @@ from playground.kinematics.numeric import (
 )
 from playground.kinematics.rotations import rotation_error, wxyz_to_matrix
 from playground.kinematics.solve import default_options, solve
+from playground.kinematics.workspace import reach_of, wrist_reach_of
 
 ARMS = tuple(PRESETS)
 SOLVERS = ("pinv", "dls", "adaptive")
@@ -220,6 +221,26 @@ def test_unreachable_is_never_converged_and_names_the_miss(name, solver, data):
         assert r.error_m >= miss - 1e-9
     with pytest.raises(Exception, match="unreachable"):
         r.raise_for_status()
+
+
+@pytest.mark.parametrize("solver", ("analytic",) + SOLVERS)
+@pytest.mark.parametrize("name", ("planar2", "desk3", "arm6"))
+def test_a_target_beyond_the_largest_norm_is_named_as_given(name, solver):
+    # ‖p‖ = 1.5e308·√n is past the largest float, where the norm saturates: scaling d by
+    # outer/‖d‖ put the stand-in inside the shell, and the message named the stand-in.
+    arm = get_arm(name)
+    p = np.full(arm.position_dim, 1.5e308)
+    R = np.eye(3) if arm.task == "pose" else None
+    shell = arm.reach if R is None else arm.wrist_reach
+    check = (reach_of if R is None else wrist_reach_of)(arm, p)
+    center = np.array(shell.center_m[: arm.position_dim])
+    # On the shell, along (1, 1[, 1]) from its center (the center is lost in 1.5e308).
+    expected = center + shell.outer_m * np.ones(arm.position_dim) / np.sqrt(arm.position_dim)
+    np.testing.assert_allclose(check.closest_m, expected, rtol=1e-12)
+    r = solve(arm, p, R, solver=solver)
+    assert_finite_result(r)
+    assert r.status is Status.UNREACHABLE
+    assert "(" + ", ".join(["1.500e+308"] * arm.position_dim) + ") m is unreachable" in r.message
 
 
 # --------------------------------------------------------------------------------------------
