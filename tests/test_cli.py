@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -254,6 +255,20 @@ def test_serve_refuses_a_port_out_of_range_before_starting(port):
     assert proc.returncode == 2
     assert f"port must be 1 to 65535 (or 0 for any free port), got {port}" in \
         one_line_error(proc)
+
+
+def test_the_readme_examples_print_what_the_readme_shows():
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = readme.split("Examples:\n\n```\n", 1)[1].split("```", 1)[0]
+    examples = block.split("$ ik-playground ")[1:]
+    assert len(examples) == 3
+    for example in examples:
+        command, *shown = example.rstrip("\n").split("\n")
+        proc = run(*command.split("#")[0].split())
+        printed = (proc.stdout + proc.stderr).splitlines()   # the README shows stdout first
+        if shown[-1] == "...":                               # the rest of the output elided
+            shown, printed = shown[:-1], printed[: len(shown) - 1]
+        assert printed == shown, command
 
 
 def test_export_urdf_round_trips_every_preset(tmp_path):
