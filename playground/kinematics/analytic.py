@@ -43,7 +43,7 @@ import numpy as np
 
 from .arm import Arm
 from .errors import InvalidInput, UnreachableTarget
-from .fk import check_finite
+from .fk import check_finite, check_positive
 from .workspace import (
     REACH_TOL_M,
     format_point,
@@ -177,7 +177,11 @@ def planar2_ik(l1_m: float, l2_m: float, x, y, tol_m: float = REACH_TOL_M):
         ``x``'s shape. Where it is False both branches hold the closest reachable pose (see
         :func:`closest_reachable_planar2`); they are always finite.
     """
-    x, y = np.broadcast_arrays(np.asarray(x, dtype=float), np.asarray(y, dtype=float))
+    l1_m = check_positive("l1_m", l1_m, "m")
+    l2_m = check_positive("l2_m", l2_m, "m")
+    x = check_finite("x", x, "target coordinates in m")
+    y = check_finite("y", y, "target coordinates in m")
+    x, y = np.broadcast_arrays(x, y)
     shape = x.shape
     q_down = np.empty((x.size, 2))
     q_up = np.empty((x.size, 2))

@@ -11,6 +11,7 @@ array([0.212028, 0.244889])
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,17 @@ def check_finite(name: str, value, shape_hint: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise InvalidInput(f"{name} must be finite ({shape_hint}), got {np.array2string(arr)}")
     return arr
+
+
+def check_positive(name: str, value, unit: str) -> float:
+    """``value`` as a float; InvalidInput naming it unless it is a finite number > 0."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not 0.0 < v < math.inf or isinstance(value, bool):
+        raise InvalidInput(f"{name} must be a finite number > 0 [{unit}], got {value!r}")
+    return v
 
 
 def check_q(arm: Arm, q) -> np.ndarray:

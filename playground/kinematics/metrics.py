@@ -23,7 +23,7 @@ import numpy as np
 
 from .arm import TASKS, Arm
 from .errors import InvalidInput
-from .fk import check_finite, check_q
+from .fk import check_finite, check_positive, check_q
 from .jacobian import position_jacobian
 from .kernel import full_jacobian_one
 
@@ -114,6 +114,9 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
         task: ``"xy"``, ``"xyz"`` or ``"pose"``; the arm's own task by default.
     """
     q = check_q(arm, q)
+    step_mm = check_positive("step_mm", step_mm, "mm")
+    rate_hz = check_positive("rate_hz", rate_hz, "Hz")
+    servo_limit_deg_s = check_positive("servo_limit_deg_s", servo_limit_deg_s, "°/s")
     if q.ndim != 1:
         raise InvalidInput(f"metrics() takes one configuration of {arm.dof} angles, got shape "
                            f"{q.shape} (use metric_map for many)")

@@ -230,10 +230,19 @@ class IKResult:
 
 def damped_step(J: np.ndarray, e: np.ndarray, lam: float = 0.0) -> np.ndarray:
     """``Jᵀ(JJᵀ + λ²I)⁻¹e`` for λ > 0, ``J⁺e`` for λ = 0 (round-off singular values as zero)."""
-    J = np.asarray(J, dtype=float)
+    J = check_finite("J", J, "a Jacobian")
+    e = check_finite("e", e, "a task error")
+    lam = float(check_finite("lam", lam, "a damping in m"))
+    if not 0.0 <= lam <= MAX_DAMPING_M:
+        raise InvalidInput(f"lam must be from 0 to {MAX_DAMPING_M:g} m, got {lam!r}")
+    return _damped_step(J, e, lam**2)
+
+
+def _damped_step(J: np.ndarray, e: np.ndarray, lam2: float) -> np.ndarray:
+    """:func:`damped_step` for inputs known to be good (``lam2`` is λ²)."""
     u, s, vt = np.linalg.svd(J, full_matrices=False)
     tol = rank_tolerance(s[..., :1], J.shape[-2:])
-    return _step_from_svd(u, s, vt, tol, np.asarray(e, dtype=float), float(lam) ** 2)
+    return _step_from_svd(u, s, vt, tol, e, lam2)
 
 
 def _step_from_svd(u, s, vt, tol, e, lam2):
@@ -808,6 +817,7 @@ def null_space_step(arm: Arm, q, z, step_rad: float) -> tuple[np.ndarray, np.nda
     """
     q = check_q(arm, q)
     z = check_finite("z", z, f"{arm.dof} numbers")
+    step_rad = float(check_finite("step_rad", step_rad, "an angle in rad"))
     N = null_space_projector(position_jacobian(arm, q))
     direction = N @ z
     norm = np.linalg.norm(direction)
@@ -825,6 +835,7 @@ def self_motion(arm: Arm, q, step_rad: float, correct: bool = True) -> tuple[np.
     Returns ``(q_new, tool drift [m])``.
     """
     q = check_q(arm, q)
+    step_rad = float(check_finite("step_rad", step_rad, "an angle in rad"))
     J = position_jacobian(arm, q)
     if arm.dof <= J.shape[0]:
         raise InvalidInput(f"{arm.name} has no redundancy for a {J.shape[0]}-D position task")
@@ -846,7 +857,7 @@ def hold_tip(arm: Arm, q: np.ndarray, tip_m: np.ndarray, iterations: int = 5,
         e = tip_m - fk_pose(arm, q)[: arm.position_dim, 3]
         if np.linalg.norm(e) < tol_m:
             break
-        q = _keep_in_limits(arm, q + damped_step(position_jacobian(arm, q), e))
+        q = _keep_in_limits(arm, q + _damped_step(position_jacobian(arm, q), e, 0.0))
     return q
 
 

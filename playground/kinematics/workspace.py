@@ -19,6 +19,7 @@ import numpy as np
 
 from .arm import Arm, Reach
 from .errors import UnreachableTarget
+from .fk import check_finite
 
 # A target this close to the shell counts as on it: FK round-off at full stretch is ~1e-16 m,
 # and the analytic solvers accept the same distance margin on the radius.
@@ -74,15 +75,30 @@ def _check(shell: Reach, point: np.ndarray) -> ReachCheck:
     return ReachCheck(True, "ok", 0.0, 0.0, dist, point.copy())
 
 
+def _finite_point(name: str, point) -> np.ndarray:
+    """``point`` as floats; InvalidInput (from check_finite) unless every coordinate is finite.
+
+    Plain floats for the check: this runs on every solve, where numpy's per-call cost shows.
+    """
+    try:
+        p = np.asarray(point, dtype=float)
+        ok = all(map(math.isfinite, p.ravel().tolist()))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        check_finite(name, point, "coordinates in m")   # raises, naming what it got
+    return p
+
+
 def reach_of(arm: Arm, point) -> ReachCheck:
     """Check a position target against the arm's reach shell."""
-    return _check(arm.reach, np.asarray(point, dtype=float))
+    return _check(arm.reach, _finite_point("point", point))
 
 
 def wrist_reach_of(arm: Arm, wrist_center) -> ReachCheck:
     """Check a wrist-center point against the arm's wrist shell (pose targets of arm6)."""
     shell = arm.wrist_reach or arm.reach
-    return _check(shell, np.asarray(wrist_center, dtype=float))
+    return _check(shell, _finite_point("wrist center", wrist_center))
 
 
 def format_point(point) -> str:

@@ -26,7 +26,7 @@ from playground.kinematics.errors import InvalidInput, UnreachableTarget
 from playground.kinematics.fk import fk_pose, fk_position
 from playground.kinematics.jacobian import full_jacobian, position_jacobian
 from playground.kinematics.rotations import wxyz_to_matrix
-from playground.kinematics.workspace import REACH_TOL_M, reach_of
+from playground.kinematics.workspace import REACH_TOL_M, reach_of, wrist_reach_of
 
 L1, L2 = 0.20, 0.15
 ARTICLE_TARGET = (0.212028, 0.244889)
@@ -333,6 +333,22 @@ def test_arms_without_closed_form():
 def test_invalid_input(arm_name, position, rotation, match):
     with pytest.raises(InvalidInput, match=match):
         analytic_solutions(get_arm(arm_name), position, rotation)
+
+
+def test_planar2_ik_and_the_reach_check_refuse_non_finite_input():
+    # planar2_ik returned NaN angles for a NaN target; reach_of called a NaN point reachable.
+    for x, y in ((np.nan, 0.0), (0.1, np.inf), ([0.1, np.nan], [0.2, 0.2])):
+        with pytest.raises(InvalidInput, match="must be finite"):
+            planar2_ik(L1, L2, x, y)
+    for l1, l2 in ((0.0, L2), (L1, -0.1), (np.nan, L2), (L1, np.inf)):
+        with pytest.raises(InvalidInput, match="must be a finite number > 0"):
+            planar2_ik(l1, l2, 0.2, 0.1)
+    for arm_name, bad in (("planar2", [np.nan, 0.0]), ("desk3", [0.1, -np.inf, 0.0]),
+                          ("planar2", "ab")):
+        with pytest.raises(InvalidInput, match="point must be"):
+            reach_of(get_arm(arm_name), bad)
+    with pytest.raises(InvalidInput, match="wrist center must be finite"):
+        wrist_reach_of(get_arm("arm6"), [0.3, np.nan, 0.4])
 
 
 def test_arm6_unreachable_wrist_center():

@@ -187,3 +187,9 @@ def test_bad_input_raises_invalid_input():
     for bad in (np.full((3, 2), np.nan), np.zeros((3, 3)), np.zeros((2, 2, 5))):
         with pytest.raises(InvalidInput):
             metric_map(arm, bad)
+    # The figures the readouts print are divided by none of these, but multiplied by them:
+    # a NaN rate made a NaN joint speed, reported as "over the servo limit".
+    for name in ("step_mm", "rate_hz", "servo_limit_deg_s"):
+        for bad in (np.nan, np.inf, 0.0, -1.0, "fast", True):
+            with pytest.raises(InvalidInput, match=f"{name} must be a finite number > 0"):
+                metrics(arm, [0.1, 0.2], **{name: bad})

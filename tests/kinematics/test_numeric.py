@@ -596,6 +596,26 @@ def test_self_motion_keeps_the_tool_still():
         self_motion(get_arm("planar2"), np.radians([30.0, 45.0]), 0.1)
 
 
+def test_the_step_helpers_refuse_non_finite_input():
+    # NaN in J or in the step made LAPACK's SVD fail (LinAlgError) or a NaN step come back.
+    J, e = np.array([[0.3, 0.1], [0.0, 0.2]]), np.array([1e-3, 0.0])
+    for bad_J in (np.full((2, 2), np.nan), [[0.3, np.inf], [0.0, 0.2]]):
+        with pytest.raises(InvalidInput, match="J must be finite"):
+            numeric.damped_step(bad_J, e)
+    with pytest.raises(InvalidInput, match="e must be finite"):
+        numeric.damped_step(J, [np.nan, 0.0])
+    for lam in (np.nan, -0.01, 1e308):
+        with pytest.raises(InvalidInput, match="lam must be"):
+            numeric.damped_step(J, e, lam)
+    arm = get_arm("planar3")
+    q = np.radians([30.0, 45.0, 30.0])
+    for step in (np.nan, np.inf):
+        with pytest.raises(InvalidInput, match="step_rad must be finite"):
+            self_motion(arm, q, step)
+        with pytest.raises(InvalidInput, match="step_rad must be finite"):
+            null_space_step(arm, q, [1.0, 0.0, 0.0], step)
+
+
 def test_uncorrected_self_motion_drifts_quadratically():
     arm = get_arm("planar3")
     q = np.radians([-7.5, 67.26, 15.06])
