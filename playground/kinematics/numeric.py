@@ -676,9 +676,9 @@ def tool_error(arm: Arm, q: np.ndarray, p: np.ndarray, R: np.ndarray | None) -> 
 
 
 def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg,
-            why: str) -> tuple:
-    """(status, message). ``iters`` is the total over every start; ``why`` says how the
-    attempt whose ``q`` is reported ended: converged, cap, stalled or pinned."""
+            why: str, starts: int = 1) -> tuple:
+    """(status, message). ``iters`` is the total over all ``starts``; ``why`` says how the
+    attempt whose ``q`` is reported (the best one) ended: converged, cap, stalled or pinned."""
     ql = q.tolist()
     in_limits = arm.within_limits_one(ql)
     at_limit = any(abs(v - a) < 1e-9 or abs(v - b) < 1e-9
@@ -689,14 +689,19 @@ def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg,
         return Status.CONVERGED, (f"converged in {iters} iterations, error "
                                   f"{err_p * 1000:.3g} mm" + (f", {math.degrees(err_o):.3g}°"
                                                              if err_o else ""))
-    why = {"cap": f"hit the cap of {opts.max_iter}",
-           "pinned": "was held"}.get(why, "stopped improving")
+    cap = f"hit the cap of {opts.max_iter} iteration" + ("s" if opts.max_iter != 1 else "")
+    how = {"cap": cap, "pinned": "was held"}.get(why, "stopped improving")
+    if at_limit:
+        how += " against a joint limit"
+    if starts > 1:    # the count is over every start, the ending the best start's own
+        how = f"{opts.solver}: the best of {starts} starts {how} ({iters} iterations in all)"
+    else:
+        how = f"{opts.solver} {how}" + ("" if why == "cap" else f" after {iters} iterations")
     err_text = f"{err_p * 1000:.3g} mm" + (f" and {math.degrees(err_o):.3g}°" if err_o else "")
     if at_limit:
-        return Status.JOINT_LIMITS, (f"{opts.solver} {why} against a joint limit after {iters} "
-                                     f"iterations; error {err_text}")
-    return Status.NOT_CONVERGED, (f"{opts.solver} {why} after {iters} iterations; "
-                                  f"error {err_text} (tolerance {opts.tol_m * 1000:.3g} mm)")
+        return Status.JOINT_LIMITS, f"{how}; error {err_text}"
+    return Status.NOT_CONVERGED, (f"{how}; error {err_text} (tolerance "
+                                  f"{opts.tol_m * 1000:.3g} mm)")
 
 
 def solve_numeric(arm: Arm, position, rotation=None, q0=None,
@@ -730,10 +735,11 @@ def solve_numeric(arm: Arm, position, rotation=None, q0=None,
         if opts.restarts:  # looked up only once the first start has failed
             yield from seed_poses(arm, opts.restarts, p_goal, R)
 
-    total, best = 0, None
+    total, tried, best = 0, 0, None
     for start in starts():
         attempt = _solve_one(arm, p_goal, R, start, opts, objective, history)
         total += attempt[2]
+        tried += 1
         ok = attempt[1] and arm.within_limits_one(attempt[0].tolist())
         # Keep the best attempt, not the last: a restart that ends worse must not replace it.
         if ok or best is None or attempt[3] + 0.1 * attempt[4] < best[3] + 0.1 * best[4]:
@@ -744,7 +750,8 @@ def solve_numeric(arm: Arm, position, rotation=None, q0=None,
     if stand_in is not None:
         # Report the error to the target the user asked for, not the stand-in.
         err_p, err_o = tool_error(arm, q, p, R)
-    status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in, why=why)
+    status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in, why=why,
+                          starts=tried)
     return IKResult(status=status, q=q, iterations=total, error_m=err_p, error_rad=err_o,
                     message=msg, solver=opts.solver,
                     history=tuple(hist) if history else None, target_m=p)

@@ -365,6 +365,20 @@ def test_cap_or_stall_is_told_apart_with_restarts():
     assert said == {True, False}
 
 
+def test_the_cap_message_tells_the_cap_from_the_total():
+    # Each of the 1 + 8 starts stops at the cap of 1: 9 iterations in all. The message said
+    # "hit the cap of 1 after 9 iterations", as if the cap had not held.
+    arm = get_arm("planar2")
+    opts = default_options("adaptive", max_iter=1)
+    r = solve(arm, (0.25, 0.15), options=opts)
+    starts = 1 + opts.restarts
+    assert not r.converged and r.iterations == starts * opts.max_iter
+    assert (f"adaptive: the best of {starts} starts hit the cap of 1 iteration "
+            f"({starts} iterations in all); error") in r.message
+    r = solve(arm, (0.25, 0.15), options=default_options("adaptive", max_iter=3, restarts=0))
+    assert r.iterations == 3 and r.message.startswith("adaptive hit the cap of 3 iterations; ")
+
+
 @pytest.mark.parametrize("solver", SOLVERS)
 @pytest.mark.parametrize("name", ARMS)
 def test_history_on_request(name, solver):
