@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import sys
 
@@ -333,9 +334,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.command is None:
-        args = parser.parse_args(["serve"] + list(argv if argv is not None else sys.argv[1:]))
+    raw = list(argv if argv is not None else sys.argv[1:])
+    if not raw or (raw[0].startswith("-") and raw[0] not in ("-h", "--help")):
+        raw = ["serve"] + raw            # `ik-playground [--port P] …` is `serve [--port P] …`
+    args = parser.parse_args(raw)
     try:
         return args.func(args)
     except PlaygroundError as exc:
@@ -343,6 +345,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT if isinstance(exc, InvalidInput) else EXIT_FAILED
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:              # `ik-playground table damping | head -3`
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())   # so the exit's flush can't fail again
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

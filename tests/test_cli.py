@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -255,6 +256,27 @@ def test_serve_refuses_a_port_out_of_range_before_starting(port):
     assert proc.returncode == 2
     assert f"port must be 1 to 65535 (or 0 for any free port), got {port}" in \
         one_line_error(proc)
+
+
+def test_serve_options_without_the_word_serve_mean_serve():
+    # the README: `ik-playground [--host H] [--port P] [--arm ARM]` is `ik-playground serve …`
+    proc = subprocess.run([sys.executable, "-m", "playground.cli", "--port", "70000"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "port must be 1 to 65535 (or 0 for any free port), got 70000" in one_line_error(proc)
+
+
+def test_a_reader_that_stops_early_is_not_a_traceback():
+    # `ik-playground arms | head -1`: the reader is gone before the output is written
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "playground.cli", "arms"], stdout=w,
+                              stderr=subprocess.PIPE, text=True, timeout=60)
+    finally:
+        os.close(w)
+    assert proc.returncode == 1
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
 
 
 def test_the_readme_examples_print_what_the_readme_shows():
