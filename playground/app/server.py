@@ -126,6 +126,7 @@ class Playground:
         self.server.scene.set_up_direction("+z")
         self.worker = Worker()
         self.sessions: dict[int, Session] = {}
+        self._gone: set[int] = set()  # tabs that closed while their session was being built
         self._lock = threading.Lock()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
@@ -134,23 +135,37 @@ class Playground:
     def port(self) -> int:
         return self.server.get_port()
 
+    # viser runs these two on its thread pool, possibly at the same time: a tab that closes
+    # while its session is still being built (tens of ms) is disconnected before it was ever
+    # added. The lock makes "add" and "remove" one step each; _gone remembers such tabs.
+
     def _connect(self, client: viser.ClientHandle) -> None:
         session = Session(client, self.arm_name, self.worker.notify, self.urdf_paths,
                           self.mirror_hub)
-        if self.mirror_hub is not None:
-            self.mirror_hub.attach(session)
         with self._lock:
-            self.sessions[client.client_id] = session
-        self.worker.notify(session)
+            gone = client.client_id in self._gone
+            self._gone.discard(client.client_id)
+            if not gone:
+                self.sessions[client.client_id] = session
+                if self.mirror_hub is not None:
+                    self.mirror_hub.attach(session)
+                self.worker.notify(session)
+        if gone:
+            self._forget(session)
 
     def _disconnect(self, client: viser.ClientHandle) -> None:
         with self._lock:
             session = self.sessions.pop(client.client_id, None)
+            if session is None:  # still being built: _connect drops it when done
+                self._gone.add(client.client_id)
         if session is not None:
-            session.closed = True  # late timers and ticks must not wake it again
-            self.worker.forget(session)
-            if self.mirror_hub is not None:
-                self.mirror_hub.detach(session)
+            self._forget(session)
+
+    def _forget(self, session: Session) -> None:
+        session.closed = True  # late timers and ticks must not wake it again
+        self.worker.forget(session)
+        if self.mirror_hub is not None:
+            self.mirror_hub.detach(session)
 
     def stop(self) -> None:
         if self.mirror_hub is not None:

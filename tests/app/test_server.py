@@ -8,6 +8,7 @@ input enters (the weakest-direction gear ratio °/mm times the millimeters invol
 
 from __future__ import annotations
 
+import asyncio
 import math
 import time
 
@@ -24,7 +25,15 @@ from playground.kinematics.numeric import NullSpaceObjective
 from playground.kinematics.rotations import matrix_to_wxyz, rotation_error
 from playground.kinematics.workspace import REACH_TOL_M, reach_of
 
-from .wsclient import FakeBrowser, Readout, decimals, non_finite_values, number, numbers
+from .wsclient import (
+    AsyncViserClient,
+    FakeBrowser,
+    Readout,
+    decimals,
+    non_finite_values,
+    number,
+    numbers,
+)
 
 PLANAR2 = get_arm("planar2")
 ARM_TOOL = frame_names(PLANAR2, "/arm")[-1]      # the arm is a chain of nested frame nodes
@@ -328,6 +337,63 @@ def test_disconnect_forgets_the_session(playground, browser):
         time.sleep(0.02)
     assert len(playground.sessions) == 1
     assert drag_and_wait(b, (0.25, 0.10, 0.0))["ro-status"] == "converged"
+
+
+
+def _wait_until(pred, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while not pred() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return bool(pred())
+
+
+def _settled_sessions(app, still: float = 1.0, timeout: float = 20.0) -> int:
+    """The session count once it has not changed for ``still`` seconds: sessions are built on
+    viser's thread pool, so one may appear well after its tab has gone."""
+    last, since = len(app.sessions), time.monotonic()
+    deadline = since + timeout
+    while time.monotonic() < deadline:
+        time.sleep(0.02)
+        n = len(app.sessions)
+        if n != last:
+            last, since = n, time.monotonic()
+        elif time.monotonic() - since >= still:
+            break
+    return last
+
+
+@pytest.mark.filterwarnings("ignore:Queued a .* on a closed connection:UserWarning")
+def test_tabs_closed_during_setup_leave_no_session_behind(make_playground):
+    """Building a session takes tens of ms on viser's thread pool; a tab that closes meanwhile
+    must not leave a session (with --mirror: one that holds the servos) behind."""
+    app = make_playground(mirror="loop://")
+
+    async def connect_and_close(delay: float) -> None:
+        c = AsyncViserClient(app.port)
+        await c.connect()
+        await asyncio.sleep(delay)
+        await c.close()
+
+    async def cycles() -> None:
+        await asyncio.gather(*(connect_and_close(0.0) for _ in range(10)))
+        for delay in (0.0, 0.005, 0.01, 0.02, 0.04, 0.08):
+            await connect_and_close(delay)
+
+    asyncio.run(cycles())
+    assert _wait_until(lambda: not app.server.get_clients(), 10.0), "viser kept clients"
+    left = _settled_sessions(app)
+    assert left == 0, f"{left} sessions of closed tabs are left behind"
+    hub = app.mirror_hub
+    assert hub.holder is None and not hub._sessions
+    # The next real tab gets the servos.
+    b = FakeBrowser(app.port)
+    try:
+        b.wait_readout()
+        assert _wait_until(lambda: hub.holder is not None, 3.0)
+        assert hub.holder is next(iter(app.sessions.values()))
+        assert len(app.sessions) == 1
+    finally:
+        b.close()
 
 
 # --- arms ------------------------------------------------------------------------------------
