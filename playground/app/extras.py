@@ -8,6 +8,7 @@ Each panel builds its GUI in the session's panel, records requests through
 
 from __future__ import annotations
 
+import html
 import io
 import time
 from dataclasses import dataclass
@@ -151,6 +152,7 @@ class Extras:
             self.rec_md = gui.add_html("")
         self.recording: Recording | None = None
         self._recording_on = False
+        self._rec_note = ""   # why the recording stopped or missed a sample, if it did
         self._rec_t0 = 0.0
         self._map_key = None
         self.map_image = None
@@ -275,6 +277,9 @@ class Extras:
             self.map_image = None
         self._map_key = None
         self.map_dd.disabled = arm.task != "xy"
+        if self._recording_on:  # the session stops it (see Session._apply_reset)
+            self._rec_note = (f"stopped: the arm changed to {arm.name}, and a recording holds "
+                              f"one arm's samples; start a new one to record this arm")
 
     def remove_nodes(self) -> None:
         for g in (self.replay_ghost, self.pinv_ghost, self.dls_ghost):
@@ -372,15 +377,21 @@ class Extras:
         if st.recording and not self._recording_on:      # start: a fresh recording
             self.recording = Recording()
             self._rec_t0 = time.perf_counter()
+            self._rec_note = ""
             self.rec_btn.label = "stop recording"
         elif not st.recording and self._recording_on:    # stop: keep it for saving
             self.rec_btn.label = "start recording"
         self._recording_on = st.recording
         if st.recording and new_solve:
             target = st.target_m[: arm.position_dim]
-            self.recording.record_result(time.perf_counter() - self._rec_t0, arm, result,
-                                         target_m=target)
+            try:
+                self.recording.record_result(time.perf_counter() - self._rec_t0, arm, result,
+                                             target_m=target)
+            except PlaygroundError as exc:  # never worth breaking the solve's update for
+                self._rec_note = f"a sample was not recorded: {exc}"
         if self.recording is not None:
             state = "recording" if st.recording else "stopped"
+            note = f"<br><i id='rec-note'>{html.escape(self._rec_note)}</i>" \
+                if self._rec_note else ""
             sc.put(self.rec_md, "content", f"<span id='rec-count'>{len(self.recording)}</span> "
-                                   f"samples ({state})")
+                                   f"samples ({state}){note}")

@@ -449,6 +449,8 @@ class Session:
             keep = {k: getattr(self.settings, k) for k in (
                 "show_ghosts", "show_ellipse", "reset", "lam", "max_iter", "tol_m", "lesson",
                 "lesson_seq", "replay", "compare", "map_metric", "recording")}
+            if rebuild:  # a recording holds one arm's samples: a new arm stops it
+                keep["recording"] = False
             solver = self.settings.solver
             if solver == "analytic" and arm.name not in ANALYTIC_ARMS:
                 solver = "adaptive"

@@ -10,7 +10,7 @@ from playground.app.extras import compare_step
 from playground.app.scene import frame_names, local_rotations_wxyz
 from playground.kinematics.arm import get_arm
 from playground.lessons import load_lessons, render
-from playground.recording import read_targets_csv_text
+from playground.recording import Recording, read_targets_csv_text
 
 from .test_server import drag_and_wait, set_and_wait
 from .wsclient import FakeBrowser, number, numbers
@@ -137,3 +137,67 @@ def test_a_recording_round_trips_to_the_mirror_targets_file(playground, browser)
     time.sleep(0.1)
     count = b._call(lambda: html_with(b, "rec-count"))
     assert number(count.split("rec-count'>")[1]) == len(rec)
+
+
+def test_an_arm_change_stops_the_recording_and_says_so(playground, browser):
+    """A recording holds one arm's samples: switching the arm (or opening a lesson on another
+    arm) stops it, the panel says why, and solving goes on."""
+    b = browser()
+    b.wait_readout()
+    session = next(iter(playground.sessions.values()))
+    b.click("start recording")
+    for t in [(0.20, 0.10, 0.0), (0.22, 0.12, 0.0)]:
+        drag_and_wait(b, t)
+    before = len(session.extras.recording)
+    assert before >= 2
+    set_and_wait(b, "arm", "planar3", lambda r: "ro-q-theta3" in r.cells)
+    for t in [(0.25, 0.10, 0.0), (0.26, 0.11, 0.0)]:
+        r = drag_and_wait(b, t)
+        assert r["ro-status"] == "converged"
+    assert playground.worker.errors == 0, "the worker raised after the arm change"
+    assert not session.settings.recording
+    assert b.element("start recording").label == "start recording"
+    note = b.wait_for(lambda: "rec-note" in html_with(b, "rec-count") and
+                      html_with(b, "rec-count"), 3.0, "the recording panel's note")
+    assert "planar3" in note and "(stopped)" in note
+    rec = session.extras.recording
+    assert len(rec) == before and rec.dof == PLANAR2.dof     # planar2's samples, kept to save
+    # A new recording records the new arm.
+    b.click("start recording")
+    drag_and_wait(b, (0.24, 0.12, 0.0))
+    b.wait_for(lambda: session.extras.recording is not rec and
+               len(session.extras.recording) >= 1, 3.0, "a new recording")
+    assert session.extras.recording.dof == 3
+    assert "rec-note" not in b._call(lambda: html_with(b, "rec-count"))
+    # Opening a lesson on planar2 stops it too.
+    lesson = load_lessons("en")[0]
+    assert lesson.setup.arm == "planar2"
+    b.set_value("lesson", lesson.title)
+    m = b.readout_mark()
+    b.click("open lesson")
+    b.wait_readout(lambda r: "ro-q-theta3" not in r.cells, since=m, what="planar2's readout")
+    drag_and_wait(b, (0.20, 0.10, 0.0))
+    assert playground.worker.errors == 0
+    assert not session.settings.recording
+    assert session.extras.recording.dof == 3
+
+
+def test_a_sample_the_recording_refuses_is_reported_not_raised(playground, browser):
+    b = browser()
+    b.wait_readout()
+    session = next(iter(playground.sessions.values()))
+    b.click("start recording")
+    drag_and_wait(b, (0.20, 0.10, 0.0))
+    b.wait_quiet(0.2)
+    # A recording that already holds a sample of another shape (a 3-D target, 3 joints):
+    # planar2's next sample does not fit it, and Recording says so with an InvalidInput.
+    other = Recording()
+    other.record(0.0, (0.1, 0.1, 0.1), (0.0, 0.0, 0.0), "converged", (0.3, 0.2, 0.1), 0.006)
+    session.extras.recording = other
+    r = drag_and_wait(b, (0.22, 0.12, 0.0))
+    assert r["ro-status"] == "converged"
+    assert playground.worker.errors == 0
+    note = b.wait_for(lambda: "rec-note" in html_with(b, "rec-count") and
+                      html_with(b, "rec-count"), 3.0, "the recording panel's note")
+    assert "not recorded" in note and "target coordinates" in note, note
+    assert len(other) == 1
