@@ -456,11 +456,17 @@ class Session:
                 solver = "adaptive"
             self.settings = home_settings(arm, solver=solver, **keep)
             s = self.settings
+        # Every control whose setting went back to its default shows that default again (and
+        # the arm: a lesson may have changed it).
+        self.arm_dd.value = s.arm
         self.gizmo.position = s.target_m
         self.gizmo.wxyz = s.target_wxyz
+        self.obstacle_gizmo.position = s.obstacle_m
         self.solver_dd.value = SOLVER_LABELS[s.solver]
-        self.self_sl.value = 0.0
-        self.obj_dd.value = "none"
+        self.branch_dd.value = s.branch
+        self.obj_dd.value = s.objective
+        self.gain_sl.value = s.gain
+        self.self_sl.value = s.self_motion_rad
         self._hist.clear()
         return s
 

@@ -17,6 +17,7 @@ import pytest
 import viser._viser
 
 from playground.app.scene import frame_names
+from playground.app.session import Settings
 from playground.kinematics.analytic import planar2_ik
 from playground.kinematics.arm import get_arm
 from playground.kinematics.fk import fk_pose, joint_frames
@@ -731,3 +732,73 @@ def test_self_motion_beyond_the_slider_range_does_not_stall_other_tabs(playgroun
     a.set_value("self-motion [rad]", 450.0)                # the slider stops at ±1.5
     time.sleep(0.2)
     drag_and_wait(other, (0.25, 0.10, 0.0), timeout=1.0)   # a solve takes about a millisecond
+
+
+def _session(app):
+    return next(iter(app.sessions.values()))
+
+
+def test_reset_puts_the_controls_back_to_what_is_solved(playground, browser):
+    """After a reset the branch dropdown shows the branch that is solved, and choosing a branch
+    again takes effect."""
+    b = browser()
+    b.wait_readout()
+    drag_and_wait(b, ARTICLE_TARGET)
+    set_and_wait(b, "branch", "up", lambda r: number(r["ro-q-theta2"]) < 0)
+    home_tip = fk_pose(PLANAR2, PLANAR2.home)[:2, 3]
+    m = b.readout_mark()
+    b.click("reset")
+    r = b.wait_readout(shows_target(home_tip, 2), since=m)
+    assert_q(r, PLANAR2, PLANAR2.home, what="after reset")    # the home pose: elbow down
+    b.wait_quiet(0.2)
+    assert b.element("branch").value == _session(playground).settings.branch == "nearest"
+    # "up" is a change again, and solves the up elbow of the home target.
+    _, q_up, _ = planar2_ik(L1, L2, *home_tip)
+    r = set_and_wait(b, "branch", "up", lambda r: number(r["ro-q-theta2"]) < 0)
+    assert_q(r, PLANAR2, q_up, what="up after reset")
+
+
+def test_reset_and_arm_changes_show_the_gain_and_obstacle_in_use(playground, browser):
+    b = _planar3_tab(browser)
+    drag_and_wait(b, (0.30, 0.15, 0.0))
+    defaults = Settings(arm="planar3", target_m=(0, 0, 0), target_wxyz=(1, 0, 0, 0))
+    for action in ("reset", "arm"):
+        b.set_value("gain", 2.0)
+        b.set_value("null-space objective", "obstacle")
+        b.drag((0.05, 0.20, 0.0), name="/obstacle_ctl")
+        b.wait_for(lambda: _session(playground).settings.obstacle_m[:2] == (0.05, 0.20), 3.0)
+        m = b.readout_mark()
+        if action == "reset":
+            b.click("reset")
+        else:
+            b.set_value("arm", "planar2")
+            b.wait_readout(lambda r: "ro-q-theta3" not in r.cells, since=m)
+            m = b.readout_mark()
+            b.set_value("arm", "planar3")
+        # The controls are written before the readout of the home target is sent.
+        b.wait_readout(shows_target(fk_pose(PLANAR3, PLANAR3.home)[:2, 3], 2), since=m)
+        s = _session(playground).settings
+        assert (s.gain, s.obstacle_m, s.objective) == (
+            defaults.gain, defaults.obstacle_m, defaults.objective), action
+        assert b.element("gain").value == s.gain, action
+        assert b.element("null-space objective").value == s.objective, action
+        assert np.allclose(b.gizmo("/obstacle_ctl").position, s.obstacle_m, atol=1e-12), action
+        # Switching the obstacle on again draws the sphere where its gizmo is.
+        b.set_value("null-space objective", "obstacle")
+        b.wait_for(lambda: b.c.node("/obstacle").visible is True, 3.0, "the obstacle")
+        assert np.allclose(b.node("/obstacle").position, b.gizmo("/obstacle_ctl").position,
+                           atol=1e-6), action
+
+
+def test_a_lesson_on_another_arm_shows_that_arm_in_the_dropdown(playground, browser):
+    from playground.lessons import load_lessons
+
+    b = browser()
+    b.wait_readout()
+    lesson = load_lessons("en")[5]
+    assert lesson.setup.arm == "planar3"
+    b.set_value("lesson", lesson.title)
+    m = b.readout_mark()
+    b.click("open lesson")
+    b.wait_readout(lambda r: "ro-q-theta3" in r.cells, since=m)
+    assert b.element("arm").value == "planar3"
