@@ -54,6 +54,8 @@ PLOT_PERIOD_S = 0.1
 ELLIPSE_SCALE_M = 0.25      # a 1 m/rad semi-axis of the velocity ellipse is drawn 0.25 m long
 SELF_MOTION_MAX_RAD = 1.5   # the self-motion slider's range
 DISPLAY_LIMIT_M = 100.0     # targets farther than this are drawn at this distance (same ray)
+DEFAULT_MAX_ITER = 100      # the max-iterations slider's default
+RESTARTS = 2                # seed poses a failed solve retries from, at the default cap and up
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ class Settings:
     target_wxyz: tuple[float, float, float, float]
     solver: str = "adaptive"
     lam: float = 0.04
-    max_iter: int = 100
+    max_iter: int = DEFAULT_MAX_ITER
     tol_m: float = 1e-6
     branch: str = "nearest"
     objective: str = "none"
@@ -204,7 +206,10 @@ class Session:
                                                   "0 makes DLS the pseudoinverse")
                 self.iter_sl = gui.add_slider("max iterations", min=1, max=200, step=1,
                                               initial_value=s.max_iter,
-                                              hint="1 = one Newton step per frame: watch it fight")
+                                              hint="1 = one Newton step per frame from the "
+                                                   "pose shown: watch it fight. Below 100 a "
+                                                   "failed solve is not retried from other "
+                                                   "poses")
                 self.tol_dd = gui.add_dropdown("tolerance", ("1e-3 m", "1e-4 m", "1e-5 m", "1e-6 m",
                                                              "1e-8 m"), initial_value="1e-6 m")
                 self.branch_dd = gui.add_dropdown("branch", ("nearest", "up", "down"),
@@ -743,10 +748,14 @@ def _wrap_one(a: float) -> float:
 
 @functools.lru_cache(maxsize=64)
 def _options(solver: str, lam: float, tol_m: float, max_iter: int) -> SolverOptions:
-    """The playground's solver options for these controls (built and checked once each)."""
+    """The playground's solver options for these controls (built and checked once each).
+
+    Below the default cap there are no restarts: a solve is then exactly ``max_iter`` steps
+    from the pose on screen, so with 1 each frame shows one Newton step."""
     return SolverOptions(solver=solver if solver != "analytic" else "adaptive", lam=lam,
                          lam_max=max(lam, 1e-6), tol_m=tol_m, max_iter=max_iter,
-                         max_step_rad=0.5, restarts=2)
+                         max_step_rad=0.5,
+                         restarts=RESTARTS if max_iter >= DEFAULT_MAX_ITER else 0)
 
 
 def _last_lambda(result: IKResult) -> float | None:

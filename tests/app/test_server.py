@@ -802,3 +802,34 @@ def test_a_lesson_on_another_arm_shows_that_arm_in_the_dropdown(playground, brow
     b.click("open lesson")
     b.wait_readout(lambda r: "ro-q-theta3" in r.cells, since=m)
     assert b.element("arm").value == "planar3"
+
+
+def _planar2_pinv_step(q, target, cap_rad: float = 0.5) -> np.ndarray:
+    """One pseudoinverse Newton step of the two-link arm from ``q`` toward ``target`` (the
+    article's J and FK), scaled down so that no joint moves more than ``cap_rad``."""
+    s1, c1 = math.sin(q[0]), math.cos(q[0])
+    s12, c12 = math.sin(q[0] + q[1]), math.cos(q[0] + q[1])
+    J = np.array([[-L1 * s1 - L2 * s12, -L2 * s12], [L1 * c1 + L2 * c12, L2 * c12]])
+    tip = np.array([L1 * c1 + L2 * c12, L1 * s1 + L2 * s12])
+    dq = np.linalg.pinv(J) @ (np.asarray(target[:2]) - tip)
+    return q + dq * min(1.0, cap_rad / float(np.max(np.abs(dq))))
+
+
+def test_one_max_iteration_is_one_newton_step_per_frame(playground, browser):
+    """README: "set max iterations to 1 to watch Newton fight near a singularity one step per
+    frame": every drag shows exactly one step from the pose shown before, never the best of
+    several starts."""
+    b = browser()
+    b.wait_readout()
+    set_and_wait(b, "solver", "pseudoinverse")
+    b.set_value("max iterations", 1)
+    drag_and_wait(b, (0.345 * math.cos(0.1), 0.345 * math.sin(0.1), 0.0))
+    session = _session(playground)
+    for deg in range(18, 100, 8):                         # along the reach circle's inside
+        b.wait_quiet(0.1)
+        q_prev = session.q.copy()
+        a = math.radians(deg)
+        target = (0.345 * math.cos(a), 0.345 * math.sin(a), 0.0)
+        r = drag_and_wait(b, target)
+        assert r["ro-iterations"] == "1", (deg, r["ro-iterations"])
+        assert_q(r, PLANAR2, _planar2_pinv_step(q_prev, target), what=f"target at {deg}°")
