@@ -10,7 +10,11 @@ from __future__ import annotations
 
 import html
 import io
+import threading
 import time
+import traceback
+from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -36,6 +40,9 @@ REPLAY_COLOR = (147, 51, 234)
 CONTROL_RATE_HZ = 100.0
 MAP_METRICS = ("off", "manipulability", "condition", "sigma_min")
 MAP_LABELS = {"manipulability": "w", "condition": "κ (log10)", "sigma_min": "σ_min"}
+MAP_CELLS = 256             # grid points per side of a workspace map
+MAP_CACHE_SIZE = 16         # maps kept for all tabs (the presets have 12: 2 arms × 3 × 2)
+KAPPA_SINGULAR = 1e3        # κ from here up reads as "singular" (the map's top colour)
 
 # A perceptual dark-to-light map (viridis-like anchors), interpolated.
 _CMAP = np.array([(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)],
@@ -60,6 +67,81 @@ def legend_html(label: str, lo: float, hi: float) -> str:
             f'<span style="display:inline-block;width:50%;height:0.8em;margin:0 6px;'
             f'background:linear-gradient(to right, {stops})"></span>'
             f'<span id="map-max">{hi:.4g}</span></div>')
+
+
+@dataclass(frozen=True)
+class MapImage:
+    """A workspace map ready to draw: the RGBA image (rows from max y down), its colour scale,
+    its side [m] and the singular circles' radii; or, if it could not be made, why."""
+
+    image: np.ndarray | None
+    lo: float = 0.0
+    hi: float = 1.0
+    size_m: float = 0.0
+    radii_m: tuple[float, ...] = ()
+    error: str = ""
+
+
+def make_map_image(arm: Arm, which: str, branch: str, n: int = MAP_CELLS) -> MapImage:
+    m = planar_metric_map(arm, which, branch=branch, n=n)
+    values = m.values
+    if which == "condition":
+        values = np.log10(np.where(np.isfinite(values), values, 1e12))
+    lo, hi = (float(values[m.mask].min()), float(values[m.mask].max())) if m.mask.any() \
+        else (0.0, 1.0)
+    if which == "condition":
+        hi = min(hi, float(np.log10(KAPPA_SINGULAR)))  # and beyond all read as "singular"
+    image = colorize(values, m.mask, lo, hi)[::-1]  # image rows run top (max y) down
+    image.setflags(write=False)
+    return MapImage(image, lo, hi, 2 * m.extent_m, tuple(m.singular_radii_m))
+
+
+_maps: OrderedDict[tuple, tuple[Arm, MapImage]] = OrderedDict()
+_maps_waiting: dict[tuple, list[Callable[[], None]]] = {}
+_maps_lock = threading.Lock()
+
+
+def shared_map(arm: Arm, which: str, branch: str, n: int,
+               ready: Callable[[], None]) -> MapImage | None:
+    """The map for these settings, shared by every tab (the last MAP_CACHE_SIZE used).
+
+    A map computed before comes back at once. Otherwise this returns None, computes it on a
+    thread of its own (once, however many tabs ask) and then calls each asker's ``ready()``:
+    a 256² map takes 0.1–0.3 s, which the solver worker would otherwise make every tab wait.
+    """
+    key = (arm.name, which, branch, n)
+    with _maps_lock:
+        hit = _maps.get(key)
+        if hit is not None and hit[0] is arm:
+            _maps.move_to_end(key)
+            return hit[1]
+        computing = key in _maps_waiting
+        waiting = _maps_waiting.setdefault(key, [])
+        if ready not in waiting:
+            waiting.append(ready)
+    if not computing:
+        threading.Thread(target=_compute_map, args=(key, arm), name="workspace-map",
+                         daemon=True).start()
+    return None
+
+
+def _compute_map(key: tuple, arm: Arm) -> None:
+    _, which, branch, n = key
+    try:
+        made = make_map_image(arm, which, branch, n)
+    except PlaygroundError as exc:
+        made = MapImage(None, error=str(exc))
+    except Exception as exc:  # a bug: say so once instead of retrying on every update
+        traceback.print_exc()
+        made = MapImage(None, error=f"could not compute the map ({type(exc).__name__}: {exc})")
+    with _maps_lock:
+        _maps[key] = (arm, made)
+        _maps.move_to_end(key)
+        while len(_maps) > MAP_CACHE_SIZE:
+            _maps.popitem(last=False)
+        waiting = _maps_waiting.pop(key, [])
+    for ready in waiting:
+        ready()
 
 
 @dataclass(frozen=True)
@@ -351,25 +433,21 @@ class Extras:
         if key == self._map_key:
             sc.put(self.map_image, "visible", True)
             return
-        m = planar_metric_map(arm, st.map_metric, branch=branch, n=256)
-        values = m.values
-        label = MAP_LABELS[st.map_metric]
-        if st.map_metric == "condition":
-            values = np.log10(np.where(np.isfinite(values), values, 1e12))
-        lo, hi = (float(values[m.mask].min()), float(values[m.mask].max())) if m.mask.any() \
-            else (0.0, 1.0)
-        if st.map_metric == "condition":
-            hi = min(hi, 3.0)  # κ = 1000 and beyond all read as "singular"
-        image = colorize(values, m.mask, lo, hi)[::-1]  # image rows run top (max y) down
-        size = 2 * m.extent_m
+        made = shared_map(arm, st.map_metric, branch, MAP_CELLS, self.s.redraw)
+        if made is None or made.image is None:  # not ready yet (redrawn when it is), or failed
+            if self.map_image is not None:
+                sc.put(self.map_image, "visible", False)
+            sc.put(self.map_md, "content", f"<i>{html.escape(made.error)}</i>" if made else
+                   f"<i>computing the {MAP_LABELS[st.map_metric]} map…</i>")
+            return
         if self.map_image is not None:
             self.map_image.remove()
         self.map_image = self.s.client.scene.add_image(
-            "/workspace_map", image, render_width=size, render_height=size, format="png",
-            position=(0.0, 0.0, -0.002), cast_shadow=False, receive_shadow=False)
+            "/workspace_map", made.image, render_width=made.size_m, render_height=made.size_m,
+            format="png", position=(0.0, 0.0, -0.002), cast_shadow=False, receive_shadow=False)
         self._map_key = key
-        radii = ", ".join(f"{r:.3f}" for r in m.singular_radii_m)
-        self.map_md.content = (legend_html(label, lo, hi) +
+        radii = ", ".join(f"{r:.3f}" for r in made.radii_m)
+        self.map_md.content = (legend_html(MAP_LABELS[st.map_metric], made.lo, made.hi) +
                                f"<div style='font-size:0.8em'>branch {branch}; det J = 0 on "
                                f"the circles r = {radii} m</div>")
 

@@ -554,7 +554,8 @@ class Session:
             tick = self.settings.mirror_tick + 1
         self.request(mirror_tick=tick)
 
-    def _bump_tick(self) -> None:
+    def redraw(self) -> None:
+        """Ask the worker for a fresh update of this tab without a new solve (any thread)."""
         with self._lock:
             tick = self.settings.tick + 1
         self.request(tick=tick)
@@ -578,7 +579,7 @@ class Session:
         if moved < 1e-4 or gain <= 1e-6 * max(abs(h_old), 1e-3):
             return
         self._base = replace(self._base, q=q_next)
-        timer = threading.Timer(0.04, self._bump_tick)
+        timer = threading.Timer(0.04, self.redraw)
         timer.daemon = True
         timer.start()
 

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from playground.app import extras
 from playground.app.extras import compare_step
 from playground.app.scene import frame_names, local_rotations_wxyz
 from playground.kinematics.arm import get_arm
@@ -201,3 +202,50 @@ def test_a_sample_the_recording_refuses_is_reported_not_raised(playground, brows
                       html_with(b, "rec-count"), 3.0, "the recording panel's note")
     assert "not recorded" in note and "target coordinates" in note, note
     assert len(other) == 1
+
+
+def test_the_workspace_map_is_computed_once_for_all_tabs(playground, browser):
+    a, b = browser(), browser()
+    a.wait_readout()
+    b.wait_readout()
+    key = (PLANAR2.name, "condition", "down", extras.MAP_CELLS)   # home has θ2 = 45° > 0
+    a.set_value("map", "condition")
+    a.wait_for(lambda: "/workspace_map" in a.c.nodes, 10.0, "tab A's map")
+    first = extras._maps[key]
+    b.set_value("map", "condition")
+    b.wait_for(lambda: "/workspace_map" in b.c.nodes, 10.0, "tab B's map")
+    assert extras._maps[key] is first, "tab B's map was computed again"
+    sent = [np.asarray(t.node("/workspace_map").props["_data"]) for t in (a, b)]
+    assert np.array_equal(sent[0], sent[1])
+    # κ's colour scale tops out at the "singular" threshold, log10(1e3) = 3, or below it.
+    legend = b.wait_for(lambda: html_with(b, 'id="map-legend"') or None, 3.0, "the legend")
+    assert 0.0 <= number(legend.split('id="map-min">')[1]) < number(
+        legend.split('id="map-max">')[1]) <= 3.0        # κ ≥ 1: log10 κ ≥ 0
+    # Going back to a map shown before is a cache hit too.
+    b.set_value("map", "manipulability")
+    b.wait_for(lambda: "map-legend" in html_with(b, "w: "), 10.0, "the w map")
+    b.set_value("map", "condition")
+    b.wait_for(lambda: "κ (log10)" in html_with(b, "map-legend"), 10.0, "the κ map again")
+    assert extras._maps[key] is first
+
+
+def test_the_map_cache_is_bounded_and_tells_every_asker():
+    """shared_map on its own: each asker of a map being computed hears once when it is ready;
+    only the MAP_CACHE_SIZE most recently used maps are kept."""
+    import threading
+
+    done: dict[int, threading.Event] = {}
+    sizes = range(8, 8 + extras.MAP_CACHE_SIZE + 3)         # small grids: fast to compute
+    for n in sizes:
+        done[n] = threading.Event()
+        assert extras.shared_map(PLANAR2, "sigma_min", "up", n, done[n].set) is None
+        # A second asker while it is computing is told too (no second computation).
+        again = threading.Event()
+        made = extras.shared_map(PLANAR2, "sigma_min", "up", n, again.set)
+        assert (made is None and again.wait(10.0)) or made is not None
+        assert done[n].wait(10.0), f"never told that the {n}² map is ready"
+        made = extras.shared_map(PLANAR2, "sigma_min", "up", n, lambda: None)
+        assert made is not None and made.image.shape == (n, n, 4)
+    # The most recently used ones, whatever was there before.
+    assert set(extras._maps) == {("planar2", "sigma_min", "up", n)
+                                 for n in sizes[-extras.MAP_CACHE_SIZE:]}
