@@ -29,6 +29,7 @@ from ..kinematics.metrics import step_speed_deg_s
 from ..kinematics.numeric import IKResult, damped_step
 from ..lessons import load_lessons, render
 from ..recording import Recording
+from ..tables import CONTROL_RATE_HZ, DAMPING_STEP_M
 from . import scene as sc
 
 if TYPE_CHECKING:
@@ -37,7 +38,6 @@ if TYPE_CHECKING:
 PINV_COLOR = (234, 88, 12)
 DLS_COLOR = (8, 145, 178)
 REPLAY_COLOR = (147, 51, 234)
-CONTROL_RATE_HZ = 100.0
 MAP_METRICS = ("off", "manipulability", "condition", "sigma_min")
 MAP_LABELS = {"manipulability": "w", "condition": "κ (log10)", "sigma_min": "σ_min"}
 MAP_CELLS = 256             # grid points per side of a workspace map
@@ -146,30 +146,42 @@ def _compute_map(key: tuple, arm: Arm) -> None:
 
 @dataclass(frozen=True)
 class StepComparison:
-    """One control step from the previous pose toward the target, pinv against DLS."""
+    """One control step from ``q`` for a commanded tool step, pinv against DLS (the article's
+    damping table): the poses it leads to, |Δq| [°], its speed [°/s] and the tool motion
+    |J·Δq| [mm] it actually makes."""
 
+    q: np.ndarray
     q_pinv: np.ndarray
     q_dls: np.ndarray
     pinv_deg: float
     dls_deg: float
     pinv_speed_deg_s: float
     dls_speed_deg_s: float
+    pinv_mm: float
+    dls_mm: float
     lam: float
 
 
-def compare_step(arm: Arm, q_prev: np.ndarray, target_m: np.ndarray, lam: float) -> StepComparison:
-    """The article's trade-off made visible: ``J⁺e`` against ``Jᵀ(JJᵀ + λ²I)⁻¹e`` from q_prev."""
-    from ..kinematics.fk import fk_position
-
-    J = position_jacobian(arm, q_prev)
-    e = target_m - fk_position(arm, q_prev)
-    dq_p = damped_step(J, e, 0.0)
-    dq_d = damped_step(J, e, lam)
-    return StepComparison(q_prev + dq_p, q_prev + dq_d,
+def compare_step(arm: Arm, q: np.ndarray, step_m: np.ndarray, lam: float) -> StepComparison:
+    """``J⁺e`` against ``Jᵀ(JJᵀ + λ²I)⁻¹e`` at ``q`` for the tool step ``e = step_m``, computed
+    from J and e as the article does (not by solving to a target)."""
+    J = position_jacobian(arm, q)
+    dq_p = damped_step(J, step_m, 0.0)
+    dq_d = damped_step(J, step_m, lam)
+    return StepComparison(q, q + dq_p, q + dq_d,
                           float(np.degrees(np.linalg.norm(dq_p))),
                           float(np.degrees(np.linalg.norm(dq_d))),
                           float(step_speed_deg_s(dq_p, CONTROL_RATE_HZ)),
-                          float(step_speed_deg_s(dq_d, CONTROL_RATE_HZ)), lam)
+                          float(step_speed_deg_s(dq_d, CONTROL_RATE_HZ)),
+                          float(np.linalg.norm(J @ dq_p) * 1000),
+                          float(np.linalg.norm(J @ dq_d) * 1000), lam)
+
+
+def commanded_step(arm: Arm) -> np.ndarray:
+    """The article's commanded tool step, 1 mm in x, in the arm's task coordinates [m]."""
+    step = np.zeros(arm.position_dim)
+    step[:2] = DAMPING_STEP_M
+    return step
 
 
 def plot_png(history: list[tuple[float, float, float, float]], width: int = 640,
@@ -219,8 +231,9 @@ class Extras:
             self.replay_sl = gui.add_slider("iterate", min=0, max=1, step=1, initial_value=0)
             self.replay_md = gui.add_html("")
             self.compare_cb = gui.add_checkbox("pinv vs DLS", False,
-                                               hint="one control step from the last pose, "
-                                                    "both ways")
+                                               hint="one control step asking the hand for 1 mm "
+                                                    "in x, both ways, from where the arm was "
+                                                    "when the target was set")
             self.compare_md = gui.add_html("")
         with explore, gui.add_folder("Workspace map"):
             self.map_dd = gui.add_dropdown("map", MAP_METRICS, initial_value="off")
@@ -238,6 +251,9 @@ class Extras:
         self._rec_t0 = 0.0
         self._map_key = None
         self.map_image = None
+        self._cmp_from: np.ndarray | None = None   # where the arm was when the target was set
+        self._cmp_target = None                    # … that target
+        self._cmp_key = None                       # what the comparison shown was made of
         self._wire()
 
     def _titles(self, lang: str) -> tuple[str, ...]:
@@ -359,6 +375,7 @@ class Extras:
             self.map_image = None
         self._map_key = None
         self.map_dd.disabled = arm.task != "xy"
+        self._cmp_from, self._cmp_target, self._cmp_key = None, None, None
         if self._recording_on:  # the session stops it (see Session._apply_reset)
             self._rec_note = (f"stopped: the arm changed to {arm.name}, and a recording holds "
                               f"one arm's samples; start a new one to record this arm")
@@ -370,7 +387,7 @@ class Extras:
     def after_solve(self, arm: Arm, st: Settings, result: IKResult, q_prev: np.ndarray,
                     new_solve: bool) -> None:
         self._replay(arm, st, result, new_solve)
-        self._compare(arm, st, q_prev, new_solve)
+        self._compare(arm, st, q_prev)
         self._map(arm, st, result)
         self._record(arm, st, result, new_solve)
 
@@ -400,27 +417,35 @@ class Extras:
             f"step <span id='replay-step'>{it.step_rad:.4g}</span> rad, "
             f"λ <span id='replay-lambda'>{it.lam:.4g}</span>, σ_min {it.sigma_min:.4g}</div>")
 
-    def _compare(self, arm: Arm, st: Settings, q_prev: np.ndarray, new_solve: bool) -> None:
+    def _compare(self, arm: Arm, st: Settings, q_prev: np.ndarray) -> None:
+        if st.target_m != self._cmp_target or self._cmp_from is None:
+            self._cmp_from, self._cmp_target = q_prev.copy(), st.target_m
         show = st.compare and arm.task != "pose"
         self.pinv_ghost.set_visible(show)
         self.dls_ghost.set_visible(show)
         if not show:
             sc.put(self.compare_md, "content", "")
-            return
-        if not new_solve:
+            self._cmp_key = None
             return
         lam = st.lam if st.lam > 0 else 0.01
-        target = np.array(st.target_m[: arm.position_dim])
-        c = compare_step(arm, q_prev, target, lam)
+        key = (self._cmp_from.tobytes(), lam)
+        if key == self._cmp_key:  # shown already
+            return
+        self._cmp_key = key
+        c = compare_step(arm, self._cmp_from, commanded_step(arm), lam)
         self.pinv_ghost.update(c.q_pinv)
         self.dls_ghost.update(c.q_dls)
+        pose = ", ".join(f"{v:.3f}°" for v in np.degrees(c.q))
         self.compare_md.content = (
-            '<div id="compare" style="font-size:0.85em">one step at '
-            f"{CONTROL_RATE_HZ:g} Hz from the last pose:<br>"
+            '<div id="compare" style="font-size:0.85em">asking the hand for 1 mm in x at '
+            f"<span id='cmp-from'>({pose})</span>, where the arm was when this target was "
+            f"set, in one {CONTROL_RATE_HZ:g} Hz period:<br>"
             f"<span style='color:rgb{PINV_COLOR}'>pinv</span> "
-            f"<span id='cmp-pinv'>{c.pinv_deg:.4g}° → {c.pinv_speed_deg_s:,.0f} °/s</span><br>"
+            f"<span id='cmp-pinv'>{c.pinv_deg:.4f}° → {c.pinv_speed_deg_s:.1f} °/s, "
+            f"moves {c.pinv_mm:.4f} mm</span><br>"
             f"<span style='color:rgb{DLS_COLOR}'>DLS λ={lam:g}</span> "
-            f"<span id='cmp-dls'>{c.dls_deg:.4g}° → {c.dls_speed_deg_s:,.0f} °/s</span></div>")
+            f"<span id='cmp-dls'>{c.dls_deg:.4f}° → {c.dls_speed_deg_s:.1f} °/s, "
+            f"moves {c.dls_mm:.4f} mm</span></div>")
 
     def _map(self, arm: Arm, st: Settings, result: IKResult) -> None:
         if st.map_metric == "off" or arm.task != "xy":

@@ -7,7 +7,6 @@ import time
 import numpy as np
 
 from playground.app import extras
-from playground.app.extras import compare_step
 from playground.app.scene import frame_names, local_rotations_wxyz
 from playground.kinematics.arm import get_arm
 from playground.lessons import load_lessons, render
@@ -85,26 +84,90 @@ def test_replay_shows_exactly_the_solvers_iterates(playground, browser):
         assert abs(err_mm - hist[k].error_m * 1000) <= 5e-4 * max(1.0, err_mm)  # 4 digits
 
 
-def test_pinv_against_dls_shows_the_article_trade_off(playground, browser):
+def _article_dq(q, lam: float, dx=(0.001, 0.0)) -> np.ndarray:
+    """The article's damping step for the two-link arm: J⁺·dx (λ = 0) or
+    Jᵀ(J·Jᵀ + λ²I)⁻¹·dx, with its hand-derived J."""
+    l1, l2 = PLANAR2.link_lengths_m
+    s1, c1 = np.sin(q[0]), np.cos(q[0])
+    s12, c12 = np.sin(q[0] + q[1]), np.cos(q[0] + q[1])
+    J = np.array([[-l1 * s1 - l2 * s12, -l2 * s12], [l1 * c1 + l2 * c12, l2 * c12]])
+    if lam == 0:
+        return np.linalg.pinv(J) @ np.array(dx)
+    return J.T @ np.linalg.solve(J @ J.T + lam * lam * np.eye(2), np.array(dx))
+
+
+def _compare_cells(b: FakeBrowser) -> dict[str, list[float]]:
+    text = b.wait_for(lambda: html_with(b, 'id="compare"') or None, 3.0, "the comparison")
+    return {k: numbers(text.split(f"id='{k}'>")[1].split("</span>")[0])
+            for k in ("cmp-from", "cmp-pinv", "cmp-dls")}
+
+
+def _ghost_at(b: FakeBrowser, root: str, q) -> bool:
+    names = frame_names(PLANAR2, root)
+    want = local_rotations_wxyz(PLANAR2, q)
+    return all(same_rotation(node_wxyz(b, n), w, 1e-6) for n, w in zip(names[:-1], want))
+
+
+def test_pinv_against_dls_shows_the_article_damping_table(playground, browser):
+    """Lesson 5 starts at the article's (30°, 1°) with λ = 0.01; the panel then shows the
+    article's row: "Pseudoinverse |Δq| = 35.8970° at 100Hz 3589.7°/s actual motion 1.0000mm",
+    "DLS λ=0.01 |Δq| = 0.6705° at 100Hz 67.0°/s actual motion 0.5077mm"."""
     b = browser()
     b.wait_readout()
-    set_and_wait(b, "solver", "DLS (fixed λ)")
-    b.set_value("λ", 0.01)
-    # Near the stretched pose, then one more millimeter outward along x.
-    start = drag_and_wait(b, (0.3499, 0.0, 0.0))
-    session = next(iter(playground.sessions.values()))
-    q_prev = session.q.copy()
     b.set_value("pinv vs DLS", True)
-    target = (0.3495, 0.001, 0.0)
-    drag_and_wait(b, target)
-    c = compare_step(PLANAR2, q_prev, np.array(target[:2]), 0.01)
-    text = b.wait_for(lambda: html_with(b, 'id="compare"') or None, 3.0, "the comparison")
-    pinv_speed = numbers(text.split("id='cmp-pinv'>")[1].split("</span>")[0])[1]
-    dls_speed = numbers(text.split("id='cmp-dls'>")[1].split("</span>")[0])[1]
-    assert abs(pinv_speed - c.pinv_speed_deg_s) <= 0.5 + 1e-6 * c.pinv_speed_deg_s
-    assert abs(dls_speed - c.dls_speed_deg_s) <= 0.5
-    assert c.pinv_speed_deg_s > c.dls_speed_deg_s   # damping buys joint speed
-    assert start["ro-status"] == "converged"
+    lesson = load_lessons("en")[4]
+    assert lesson.slug == "05-damped-least-squares"
+    b.set_value("lesson", lesson.title)
+    m = b.readout_mark()
+    b.click("open lesson")
+    b.wait_readout(lambda r: np.allclose(numbers(r["ro-target"]), lesson.setup.target_m,
+                                         atol=5e-5), since=m, what="the lesson's target")
+    b.wait_for(lambda: "(30.000°, 1.000°)" in html_with(b, 'id="compare"'), 3.0,
+               "the comparison from (30°, 1°)")
+    cells = _compare_cells(b)
+    assert cells["cmp-from"] == [30.0, 1.0]
+    assert cells["cmp-pinv"] == [35.8970, 3589.7, 1.0000]
+    assert cells["cmp-dls"] == [0.6705, 67.0, 0.5077]
+    q0 = np.radians([30.0, 1.0])
+    for root, lam in (("/cmp_pinv", 0.0), ("/cmp_dls", 0.01)):
+        b.wait_for(lambda root=root, lam=lam: _ghost_at(b, root, q0 + _article_dq(q0, lam)),
+                   3.0, f"the {root} ghost")
+    # Sliding λ re-solves, but the target stays, and so does the pose the step starts from:
+    # the rest of the article's table, row by row.
+    for lam, row in ((0.001, [23.4789, 2347.9, 0.7585]), (0.005, [2.5251, 252.5, 0.5113]),
+                     (0.05, [0.0799, 8.0, 0.4992])):
+        b.set_value("λ", lam)
+        b.wait_for(lambda lam=lam: f"DLS λ={lam:g}<" in html_with(b, 'id="compare"'), 3.0,
+                   f"the comparison at λ = {lam}")
+        cells = _compare_cells(b)
+        assert cells["cmp-from"] == [30.0, 1.0], lam
+        assert cells["cmp-dls"] == row, lam
+
+
+def test_pinv_against_dls_is_computed_when_it_is_switched_on(playground, browser):
+    """Ticking the box after a drag shows the step from the pose that solve started from at
+    once: no stale ghosts at the home pose, no empty text until the next drag."""
+    b = browser()
+    b.wait_readout()
+    session = next(iter(playground.sessions.values()))
+    b.set_value("λ", 0.02)
+    drag_and_wait(b, (0.30, 0.15, 0.0))
+    b.wait_quiet(0.2)
+    q_from = session.q.copy()
+    drag_and_wait(b, (0.32, 0.12, 0.0))                 # a new target, set at q_from
+    b.wait_quiet(0.2)
+    b.set_value("pinv vs DLS", True)
+    for root, lam in (("/cmp_pinv", 0.0), ("/cmp_dls", 0.02)):
+        b.wait_for(lambda root=root, lam=lam: _ghost_at(b, root, q_from + _article_dq(q_from,
+                                                                                      lam)),
+                   3.0, f"the {root} ghost")
+    cells = _compare_cells(b)
+    assert np.allclose(cells["cmp-from"], np.degrees(q_from), atol=0.0005 + 1e-9)
+    for k, lam in (("cmp-pinv", 0.0), ("cmp-dls", 0.02)):
+        dq = _article_dq(q_from, lam)
+        deg = float(np.degrees(np.linalg.norm(dq)))
+        assert abs(cells[k][0] - deg) <= 0.5e-4 + 1e-9, (k, cells[k], deg)
+        assert abs(cells[k][1] - deg * 100) <= 0.05 + 1e-9, (k, cells[k], deg * 100)
 
 
 def test_the_workspace_map_is_drawn_with_its_legend(playground, browser):
