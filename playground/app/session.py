@@ -53,6 +53,7 @@ PLOT_SECONDS = 10.0
 PLOT_PERIOD_S = 0.1
 ELLIPSE_SCALE_M = 0.25      # a 1 m/rad semi-axis of the velocity ellipse is drawn 0.25 m long
 SELF_MOTION_MAX_RAD = 1.5   # the self-motion slider's range
+OBJECTIVE_MIN_GAIN = 1e-4   # a null-space objective steps on while a step improves it this much
 DISPLAY_LIMIT_M = 100.0     # targets farther than this are drawn at this distance (same ray)
 DEFAULT_MAX_ITER = 100      # the max-iterations slider's default
 RESTARTS = 2                # seed poses a failed solve retries from, at the default cap and up
@@ -272,7 +273,9 @@ class Session:
         on(self.tol_dd, "tolerance", _tolerance, lambda v: {"tol_m": v})
         on(self.branch_dd, "branch", _one_of(("nearest", "up", "down")),
            lambda v: {"branch": v})
-        on(self.obj_dd, "null-space objective", _one_of(OBJECTIVES), lambda v: {"objective": v})
+        # An objective climbs from the pose it is switched on at: the slider's swing goes.
+        on(self.obj_dd, "null-space objective", _one_of(OBJECTIVES),
+           lambda v: {"objective": v} if v == "none" else {"objective": v, "self_motion_rad": 0.0})
         on(self.gain_sl, "gain", _number(0.0, 10.0), lambda v: {"gain": v})
         on(self.self_sl, "self-motion", _number(-SELF_MOTION_MAX_RAD, SELF_MOTION_MAX_RAD),
            lambda v: {"self_motion_rad": v})
@@ -415,7 +418,9 @@ class Session:
             # swing; any other change re-solves from the unswung pose, so swings don't add up.
             start = self.q if target_moved or self._base is None else self._base.q
             result = self._solve(arm, s, start)
-            if target_moved:
+            objective_on = s.objective != "none" and (
+                self._last_settings is None or s.objective != self._last_settings.objective)
+            if target_moved or objective_on:
                 self._zero_self_motion()
         new_solve = result is not self._base
         self._base, self._last_key, self._last_target = result, key, s.target_m
@@ -574,9 +579,11 @@ class Session:
         q_next, moved = objective_step(arm, self._base.q, objective)
         h_old = float(objective.value(arm, self._base.q))
         gain = float(objective.value(arm, q_next)) - h_old
-        # Stop at the optimum: no real motion, or no real gain (a min-distance objective is
-        # not smooth where the nearest link changes, and would dither there forever).
-        if moved < 1e-4 or gain <= 1e-6 * max(abs(h_old), 1e-3):
+        # Stop near the optimum: no real motion, or a gain of less than 0.01 % per step (a slow
+        # climb would otherwise creep on for tens of seconds, for every tab that has one; a
+        # min-distance objective is not smooth where the nearest link changes, and would
+        # dither there forever).
+        if moved < 1e-4 or gain <= OBJECTIVE_MIN_GAIN * max(abs(h_old), 1e-3):
             return
         self._base = replace(self._base, q=q_next)
         timer = threading.Timer(0.04, self.redraw)

@@ -833,3 +833,53 @@ def test_one_max_iteration_is_one_newton_step_per_frame(playground, browser):
         r = drag_and_wait(b, target)
         assert r["ro-iterations"] == "1", (deg, r["ro-iterations"])
         assert_q(r, PLANAR2, _planar2_pinv_step(q_prev, target), what=f"target at {deg}°")
+
+
+def test_a_slow_objective_comes_to_rest_where_a_step_gains_too_little(playground, browser):
+    """The reviewer's case: manipulability at the default gain crept on for over 20 s. The
+    flow stops once a step improves the objective by less than OBJECTIVE_MIN_GAIN (relative),
+    and the pose it rests at is better than where it started."""
+    from playground.app.session import OBJECTIVE_MIN_GAIN
+    from playground.kinematics.redundancy import objective_step
+
+    b = _planar3_tab(browser)
+    drag_and_wait(b, (0.25, 0.15, 0.0))
+    b.wait_quiet(0.2)
+    session = _session(playground)
+    h = NullSpaceObjective("manipulability", gain=session.settings.gain)
+    q_start = session.q.copy()
+    m = b.readout_mark()
+    b.set_value("null-space objective", "manipulability")
+    b.wait_readout(since=m, what="the objective's first step")
+    try:
+        b.wait_quiet(0.5, timeout=8.0)
+    except TimeoutError:
+        pytest.fail(f"the objective still steps after 8 s ({b.readout_mark() - m} readouts)")
+    q = session.q.copy()
+    w_rest = float(h.value(PLANAR3, q))
+    assert w_rest >= float(h.value(PLANAR3, q_start))
+    assert_printed(b.readout()["ro-w"], w_rest, what="w at rest")
+    q_next, moved = objective_step(PLANAR3, q, h)
+    gained = float(h.value(PLANAR3, q_next)) - w_rest
+    assert moved < 1e-4 or gained <= OBJECTIVE_MIN_GAIN * w_rest, (moved, gained, w_rest)
+
+
+def test_switching_an_objective_on_zeroes_the_self_motion(playground, browser):
+    """The objective climbs from the unswung pose; a swing left on the slider would show a
+    pose the objective never looked at (and a w below what it reached)."""
+    b = _planar3_tab(browser)
+    drag_and_wait(b, (0.30, 0.15, 0.0))
+    set_and_wait(b, "self-motion [rad]", 0.5, lambda r: "ro-drift" in r.cells)
+    m = b.readout_mark()
+    b.set_value("gain", 2.0)
+    b.set_value("null-space objective", "manipulability")
+    b.wait_readout(lambda r: "ro-drift" not in r.cells, since=m, what="a readout without swing")
+    b.wait_quiet(0.5, timeout=8.0)
+    session = _session(playground)
+    assert session.settings.self_motion_rad == 0.0
+    assert b.element("self-motion [rad]").value == 0.0
+    r = b.readout()
+    assert "ro-drift" not in r.cells
+    # The pose shown is the objective's own.
+    assert np.array_equal(session.q, session._base.q)
+    assert_printed(r["ro-w"], metrics(PLANAR3, session._base.q).manipulability, what="w")
