@@ -42,6 +42,7 @@ from ..kinematics.numeric import (
 from ..kinematics.redundancy import objective_step
 from ..kinematics.rotations import matrix_to_wxyz, wxyz_to_matrix
 from ..kinematics.solve import ANALYTIC_ARMS, solve
+from ..lessons import TEXTBOOK_MAX_ITER, TEXTBOOK_TOL_M
 from . import scene as sc
 from .extras import Extras
 from .readouts import Readout, readout_html
@@ -71,6 +72,7 @@ class Settings:
     max_iter: int = DEFAULT_MAX_ITER
     tol_m: float = 1e-6
     branch: str = "nearest"
+    textbook: bool = False      # no step cap, no restarts: the article's (and lessons') iteration
     objective: str = "none"
     gain: float = 0.5
     obstacle_m: tuple[float, float, float] = (0.12, 0.12, 0.0)
@@ -213,6 +215,10 @@ class Session:
                                                    "poses")
                 self.tol_dd = gui.add_dropdown("tolerance", ("1e-3 m", "1e-4 m", "1e-5 m", "1e-6 m",
                                                              "1e-8 m"), initial_value="1e-6 m")
+                self.textbook_cb = gui.add_checkbox(
+                    "textbook iteration", s.textbook,
+                    hint="no 0.5 rad cap on each joint's step and no restarts from seed poses: "
+                         "the plain iteration of the article, which the lessons' figures use")
                 self.branch_dd = gui.add_dropdown("branch", ("nearest", "up", "down"),
                                                   initial_value=s.branch,
                                                   hint="analytic solves: which elbow; nearest "
@@ -271,6 +277,7 @@ class Session:
         on(self.lam_sl, "λ", _number(0.0, 1.0), lambda v: {"lam": v})
         on(self.iter_sl, "max iterations", _whole(1, 1000), lambda v: {"max_iter": v})
         on(self.tol_dd, "tolerance", _tolerance, lambda v: {"tol_m": v})
+        on(self.textbook_cb, "textbook iteration", _boolean, lambda v: {"textbook": v})
         on(self.branch_dd, "branch", _one_of(("nearest", "up", "down")),
            lambda v: {"branch": v})
         # An objective climbs from the pose it is switched on at: the slider's swing goes.
@@ -457,8 +464,8 @@ class Session:
         self._base, self._last_key = None, None
         with self._lock:
             keep = {k: getattr(self.settings, k) for k in (
-                "show_ghosts", "show_ellipse", "reset", "lam", "max_iter", "tol_m", "lesson",
-                "lesson_seq", "replay", "compare", "map_metric", "recording")}
+                "show_ghosts", "show_ellipse", "reset", "lam", "max_iter", "tol_m", "textbook",
+                "lesson", "lesson_seq", "replay", "compare", "map_metric", "recording")}
             if rebuild:  # a recording holds one arm's samples: a new arm stops it
                 keep["recording"] = False
             solver = self.settings.solver
@@ -490,7 +497,7 @@ class Session:
         if s.objective != "none" and arm.dof > arm.position_dim and arm.task != "pose":
             objective = NullSpaceObjective(s.objective, gain=s.gain,
                                            obstacle_m=s.obstacle_m[: arm.position_dim])
-        opts = _options(solver, s.lam, s.tol_m, s.max_iter)
+        opts = _options(solver, s.lam, s.tol_m, s.max_iter, s.textbook)
         try:
             # The branch control stays set across solvers; only the closed form takes it.
             branch = s.branch if solver == "analytic" else "nearest"
@@ -526,11 +533,15 @@ class Session:
         arm = get_arm(setup.arm)
         self._apply_reset(arm, rebuild=self.arm is None or arm.name != self.arm.name)
         target = tuple(float(v) for v in setup.target_m) + (0.0,) * (3 - len(setup.target_m))
+        # The lesson's figures come from the textbook iteration: solve the same way, so the
+        # readouts show the numbers the text quotes.
         with self._lock:
             self.settings = self.settings.but(target_m=target, solver=setup.solver,
                                     lam=float(setup.lam) if setup.lam else self.settings.lam,
                                     branch=setup.branch if setup.branch in
-                                    ("nearest", "up", "down") else "nearest")
+                                    ("nearest", "up", "down") else "nearest",
+                                    tol_m=TEXTBOOK_TOL_M, max_iter=TEXTBOOK_MAX_ITER,
+                                    textbook=True)
             s = self.settings
         if setup.start_rad is not None:
             self.q = np.array(setup.start_rad, dtype=float)
@@ -538,6 +549,9 @@ class Session:
         self.solver_dd.value = SOLVER_LABELS[s.solver]
         self.lam_sl.value = s.lam
         self.branch_dd.value = s.branch
+        self.tol_dd.value = next(o for o in self.tol_dd.options if _tolerance(o) == s.tol_m)
+        self.iter_sl.value = s.max_iter
+        self.textbook_cb.value = True
         self.extras.show_lesson(markdown)
         return s
 
@@ -755,15 +769,17 @@ def _wrap_one(a: float) -> float:
 
 
 @functools.lru_cache(maxsize=64)
-def _options(solver: str, lam: float, tol_m: float, max_iter: int) -> SolverOptions:
+def _options(solver: str, lam: float, tol_m: float, max_iter: int,
+             textbook: bool = False) -> SolverOptions:
     """The playground's solver options for these controls (built and checked once each).
 
     Below the default cap there are no restarts: a solve is then exactly ``max_iter`` steps
-    from the pose on screen, so with 1 each frame shows one Newton step."""
+    from the pose on screen, so with 1 each frame shows one Newton step. The textbook
+    iteration has neither the step cap nor restarts."""
+    restarts = RESTARTS if max_iter >= DEFAULT_MAX_ITER and not textbook else 0
     return SolverOptions(solver=solver if solver != "analytic" else "adaptive", lam=lam,
                          lam_max=max(lam, 1e-6), tol_m=tol_m, max_iter=max_iter,
-                         max_step_rad=0.5,
-                         restarts=RESTARTS if max_iter >= DEFAULT_MAX_ITER else 0)
+                         max_step_rad=None if textbook else 0.5, restarts=restarts)
 
 
 def _last_lambda(result: IKResult) -> float | None:

@@ -5,11 +5,12 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 
 from playground.app import extras
 from playground.app.scene import frame_names, local_rotations_wxyz
 from playground.kinematics.arm import get_arm
-from playground.lessons import load_lessons, render
+from playground.lessons import lesson_figures, load_lessons, render
 from playground.recording import Recording, read_targets_csv_text
 
 from .test_server import drag_and_wait, set_and_wait
@@ -312,3 +313,69 @@ def test_the_map_cache_is_bounded_and_tells_every_asker():
     # The most recently used ones, whatever was there before.
     assert set(extras._maps) == {("planar2", "sigma_min", "up", n)
                                  for n in sizes[-extras.MAP_CACHE_SIZE:]}
+
+
+def _open_lesson(b: FakeBrowser, lesson):
+    b.set_value("lesson", lesson.title)
+    m = b.readout_mark()
+    b.click("open lesson")
+    return b.wait_readout(lambda r: np.allclose(numbers(r["ro-target"]), lesson.setup.target_m,
+                                                atol=5e-5), since=m, what="the lesson's target")
+
+
+def test_lesson_6_shows_the_articles_solve(playground, browser):
+    """The article: DLS λ = 0.05 from (0.1, 0.5, 0.0) rad to (0.30, 0.20), tol 1e-6, no step
+    cap: "Converged in 6 iterations θ=[-7.5005 67.2642 15.0619]°"."""
+    b = browser()
+    b.wait_readout()
+    lesson = load_lessons("en")[5]
+    assert lesson.slug == "06-redundancy"
+    r = _open_lesson(b, lesson)
+    assert r["ro-status"] == "converged"
+    assert r["ro-iterations"] == "6"
+    arm = get_arm("planar3")
+    for name, article in zip(arm.joint_names, (-7.5005, 67.2642, 15.0619)):
+        shown = number(r[f"ro-q-{name}"])
+        assert abs(shown - article) <= 0.0005 + 0.00005, (name, r[f"ro-q-{name}"], article)
+    # … with the controls showing how it was solved.
+    assert b.element("textbook iteration").value is True
+    assert b.element("tolerance").value == "1e-6 m"
+    assert b.element("λ").value == 0.05
+    assert b.element("solver").value == "DLS (fixed λ)"
+
+
+@pytest.mark.parametrize("index", [i for i, ls in enumerate(load_lessons("en"))
+                                   if "iterations" in ls.placeholders])
+def test_a_lessons_readout_shows_the_solve_its_text_quotes(playground, browser, index):
+    lesson = load_lessons("en")[index]
+    figures = lesson_figures(lesson)
+    b = browser()
+    b.wait_readout()
+    r = _open_lesson(b, lesson)
+    assert r["ro-iterations"] == figures["iterations"], lesson.slug
+    arm = get_arm(lesson.setup.arm)
+    for i, name in enumerate(arm.joint_names):
+        key = f"theta{i + 1}_deg"
+        if key in lesson.placeholders:                 # quoted to 4 decimals, shown to 3
+            assert abs(number(r[f"ro-q-{name}"]) - float(figures[key])) <= 0.0005 + 0.00005
+
+
+def test_the_textbook_iteration_has_no_step_cap(playground, browser):
+    """Off (the default), a joint moves at most 0.5 rad per iteration; on, a pseudoinverse
+    step near the stretched pose is the whole J⁺e (lesson 5's pinv takes one of 41°)."""
+    b = browser()
+    b.wait_readout()
+    set_and_wait(b, "solver", "pseudoinverse")
+    b.set_value("replay iterates", True)
+    session = next(iter(playground.sessions.values()))
+    for textbook in (False, True):
+        b.set_value("textbook iteration", textbook)
+        drag_and_wait(b, (0.3499, 0.0, 0.0))
+        drag_and_wait(b, (0.30, 0.17, 0.0))
+        b.wait_quiet(0.2)
+        hist = session.last_result.history
+        peak = max(float(np.max(np.abs(nxt.q - it.q))) for it, nxt in zip(hist, hist[1:]))
+        if textbook:
+            assert peak > 0.5, peak
+        else:
+            assert peak <= 0.5 + 1e-12, peak
