@@ -379,3 +379,54 @@ def test_the_textbook_iteration_has_no_step_cap(playground, browser):
             assert peak > 0.5, peak
         else:
             assert peak <= 0.5 + 1e-12, peak
+
+
+def _playground_section(lesson) -> str:
+    """The lesson's last section: what to try in the playground."""
+    return lesson.body.rsplit("\n## ", 1)[1]
+
+
+@pytest.mark.parametrize("lang", ["en", "ko"])
+def test_lessons_name_only_controls_the_playground_has(playground, browser, lang):
+    """Every **bold** name in a lesson's "In the playground" list is a control, folder or tab
+    of the playground (case aside)."""
+    import re
+
+    b = browser()
+    b.wait_readout()
+    names = b._call(lambda: [str(el.label).lower() for el in b.c.gui.values()] + [
+        str(t).lower() for el in b.c.gui.values() if el.type == "GuiTabGroupMessage"
+        for t in el.props["_tab_labels"]])
+    for lesson in load_lessons(lang):
+        for bold in re.findall(r"\*\*(.+?)\*\*", _playground_section(lesson)):
+            assert any(bold.lower() in n for n in names), (lesson.slug, bold)
+
+
+def test_lesson_5s_replay_shows_the_steps_its_text_quotes(playground, browser):
+    lesson = load_lessons("en")[4]
+    figures = lesson_figures(lesson)
+    assert "{{iterations}} small steps, none larger than {{max_step_deg}}°" in \
+        _playground_section(lesson)
+    b = browser()
+    b.wait_readout()
+    _open_lesson(b, lesson)
+    b.set_value("replay iterates", True)
+    b.wait_for(lambda: 'id="replay"' in html_with(b, 'id="replay"'), 3.0, "the replay")
+    assert b.element("iterate").props["max"] == int(figures["iterations"])
+    steps = []
+    for k in range(int(figures["iterations"])):
+        b.set_value("iterate", k)
+        text = b.wait_for(lambda k=k: f'id="replay-k">{k}<' in html_with(b, 'id="replay"')
+                          and html_with(b, 'id="replay"'), 3.0, f"iterate {k}")
+        steps.append(number(text.split("id='replay-step'>")[1]))
+    assert max(np.degrees(steps)) <= float(figures["max_step_deg"]) + 0.005
+
+
+def test_lesson_4s_pinv_past_the_ring_drops_sigma2_to_almost_zero(playground, browser):
+    lesson = load_lessons("en")[3]
+    b = browser()
+    b.wait_readout()
+    _open_lesson(b, lesson)
+    r = drag_and_wait(b, (0.36, 0.05, 0.0))                 # just past the 0.35 m ring
+    assert b.element("solver").value == "pseudoinverse"
+    assert number(r["ro-sigma2"]) <= 1e-3 * number(r["ro-sigma1"]), r.cells
