@@ -12,7 +12,6 @@ made of a front-matter block and a Markdown body::
     start_deg: [30, 1]                # start pose [°] (or start_rad) (default: the arm's home)
     step_m: [0.001, 0.0]              # tool step for one-step figures [m] (default 1 mm in x)
     rate_hz: 100                      # control rate for speed figures [Hz] (default 100)
-    controls: [solver, lambda, plots] # which playground controls the lesson shows
     ---
     # Title
     Text with live figures such as {{sigma2}} or {{pinv_speed_deg_s}}.
@@ -75,10 +74,6 @@ from .kinematics.solve import ALL_SOLVERS, BRANCH_CHOICES, solve
 
 LESSONS_DIR = Path(__file__).resolve().parent.parent / "static" / "lessons"
 
-CONTROLS = ("arm", "solver", "lambda", "max_iterations", "tolerance", "branch", "readouts",
-            "plots", "redundancy", "ghosts", "ellipse", "map", "recording")
-"""Playground controls a lesson can ask to show (the app's panels and view toggles)."""
-
 BRANCHES = tuple(dict.fromkeys((*BRANCH_CHOICES, *PLANAR2_BRANCHES, *DESK3_BRANCHES,
                                 *ARM6_BRANCHES)))
 
@@ -104,7 +99,6 @@ class LessonSetup:
         solver: ``analytic``, ``pinv``, ``dls`` or ``adaptive``.
         lam: DLS damping λ [m].
         branch: the analytic branch preference (``nearest``, ``up``, ``down`` …).
-        controls: the playground controls the lesson shows, from :data:`CONTROLS`.
         start_rad: the pose the arm starts in [rad]; None: the arm's home pose.
         step_m: the tool step of the one-step (damping) figures [m].
         rate_hz: control rate of the speed figures [Hz].
@@ -115,7 +109,6 @@ class LessonSetup:
     solver: str
     lam: float = 0.0
     branch: str = "nearest"
-    controls: tuple[str, ...] = ()
     start_rad: tuple[float, ...] | None = None
     step_m: tuple[float, ...] | None = None
     rate_hz: float = 100.0
@@ -231,8 +224,8 @@ def parse_front_matter(text: str, source: str = "lesson") -> tuple[dict, str]:
     raise InvalidInput(f"{source}: the front-matter block opened with '---' is never closed")
 
 
-SETUP_KEYS = ("arm", "target_m", "solver", "lambda", "branch", "controls", "start_deg",
-              "start_rad", "step_m", "rate_hz")
+SETUP_KEYS = ("arm", "target_m", "solver", "lambda", "branch", "start_deg", "start_rad",
+              "step_m", "rate_hz")
 
 
 def _numbers(fields: dict, key: str, source: str, length: int | None = None):
@@ -253,7 +246,7 @@ def setup_from_fields(fields: dict, source: str = "lesson") -> LessonSetup:
     if unknown:
         raise InvalidInput(f"{source}: unknown front-matter key(s) {', '.join(unknown)}; "
                            f"known keys: {', '.join(SETUP_KEYS)}")
-    for key in ("arm", "target_m", "solver", "controls"):
+    for key in ("arm", "target_m", "solver"):
         if key not in fields:
             raise InvalidInput(f"{source}: the front matter needs {key!r}")
     try:
@@ -270,12 +263,6 @@ def setup_from_fields(fields: dict, source: str = "lesson") -> LessonSetup:
     branch = fields.get("branch", "nearest")
     if branch not in BRANCHES:
         raise InvalidInput(f"{source}: branch {branch!r} is not one of {', '.join(BRANCHES)}")
-    controls = fields["controls"]
-    controls = controls if isinstance(controls, list) else [controls]
-    bad = [c for c in controls if c not in CONTROLS]
-    if bad:
-        raise InvalidInput(f"{source}: unknown control(s) {', '.join(map(str, bad))}; known "
-                           f"controls: {', '.join(CONTROLS)}")
     if "start_deg" in fields and "start_rad" in fields:
         raise InvalidInput(f"{source}: give start_deg or start_rad, not both")
     start = None
@@ -291,7 +278,7 @@ def setup_from_fields(fields: dict, source: str = "lesson") -> LessonSetup:
     if rate <= 0:
         raise InvalidInput(f"{source}: rate_hz must be > 0, got {rate}")
     return LessonSetup(arm=arm.name, target_m=target, solver=solver, lam=lam, branch=branch,
-                       controls=tuple(controls), start_rad=start, step_m=step, rate_hz=rate)
+                       start_rad=start, step_m=step, rate_hz=rate)
 
 
 # ---------------------------------------------------------------------------------------------

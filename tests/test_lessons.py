@@ -14,7 +14,6 @@ from playground.kinematics.errors import InvalidInput
 from playground.kinematics.metrics import metrics
 from playground.kinematics.workspace import reach_of
 from playground.lessons import (
-    CONTROLS,
     FIGURES,
     LESSONS_DIR,
     available_languages,
@@ -80,7 +79,6 @@ def test_setups_are_playable(lessons, slug):
     arm = get_arm(setup.arm)
     assert reach_of(arm, setup.target_m).reachable
     assert arm.within_limits(setup.start(arm))
-    assert set(setup.controls) <= set(CONTROLS) and setup.controls
 
 
 def test_figures_are_documented():
@@ -177,8 +175,7 @@ def test_figures_follow_the_setup(lessons):
 # malformed lessons
 # --------------------------------------------------------------------------------------------
 
-GOOD_FRONT = ("---\narm: planar2\ntarget_m: [0.25, 0.15]\nsolver: analytic\n"
-              "controls: [branch]\n---\n")
+GOOD_FRONT = "---\narm: planar2\ntarget_m: [0.25, 0.15]\nsolver: analytic\n---\n"
 
 
 def test_a_minimal_lesson_parses():
@@ -201,10 +198,10 @@ def test_a_minimal_lesson_parses():
     (GOOD_FRONT.replace("[0.25, 0.15]", "[0.25, 0.15, 0.1]"), "target_m must have 2 values"),
     (GOOD_FRONT.replace("[0.25, 0.15]", "[0.25, abc]"), "target_m must be finite numbers"),
     (GOOD_FRONT.replace("analytic", "magic"), "solver 'magic' is not one of analytic, pinv"),
-    (GOOD_FRONT.replace("[branch]", "[branch, joystick]"),
-     "unknown control\\(s\\) joystick; known controls: arm, solver"),
+    (GOOD_FRONT.replace("solver: analytic\n", "solver: analytic\ncontrols: [branch]\n"),
+     "unknown front-matter key\\(s\\) controls; known keys: arm"),  # the app shows them all
     (GOOD_FRONT.replace("solver: analytic\n", ""), "the front matter needs 'solver'"),
-    (GOOD_FRONT.replace("controls: [branch]\n", "controls: [branch]\ncolour: red\n"),
+    (GOOD_FRONT.replace("solver: analytic\n", "solver: analytic\ncolour: red\n"),
      "unknown front-matter key\\(s\\) colour; known keys: arm"),
     (GOOD_FRONT.replace("solver: analytic\n", "solver: analytic\nlambda: -1\n"),
      "lambda must be ≥ 0"),
