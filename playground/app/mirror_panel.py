@@ -130,12 +130,14 @@ class MirrorPanel:
             self.ghost.set_visible(show)
             if show:
                 self.ghost.update(np.array(st.q_sent_rad))
-        self.status.content = status_html(st, mine, self.hub.mirror.arm.name,
+        self.status.content = status_html(st, mine, self.hub.holder is not None,
+                                          self.hub.mirror.arm.name,
                                           self.s.arm.name if self.s.arm else "")
 
 
-def status_html(st, mine: bool, mirror_arm: str, session_arm: str) -> str:
-    """The mirror's state as a small table (ids ``mirror-…`` for tests)."""
+def status_html(st, mine: bool, held: bool, mirror_arm: str, session_arm: str) -> str:
+    """The mirror's state as a small table (ids ``mirror-…`` for tests). ``mine``: this tab
+    holds the mirror; ``held``: some tab does."""
     if st.estopped:
         state, color = "E-STOPPED (holding)", "#991b1b"
     elif st.streaming:
@@ -147,8 +149,12 @@ def status_html(st, mine: bool, mirror_arm: str, session_arm: str) -> str:
     sent = ("—" if st.q_sent_rad is None
             else "(" + ", ".join(f"{np.degrees(v):.1f}" for v in st.q_sent_rad) + ")°")
     us = "—" if st.pulse_us is None else "(" + ", ".join(str(v) for v in st.pulse_us) + ") µs"
-    who = ("this tab drives the servos" if mine else
-           "another tab drives the servos (press take control)")
+    if mine:
+        who = "this tab drives the servos"
+    elif held:
+        who = "another tab drives the servos (press take control)"
+    else:  # the holder left: nobody drives until someone takes control
+        who = "no tab drives the servos (press take control)"
     if session_arm != mirror_arm:
         who = f"the mirror is wired for {mirror_arm}; switch the arm to drive it"
     rows = [

@@ -76,3 +76,29 @@ def mirror_html(b: FakeBrowser) -> str:
     htmls = b._call(lambda: [str(el.props.get("content", "")) for el in b.c.gui.values()
                              if el.type == "GuiHtmlMessage" and not el.removed])
     return next((h for h in htmls if 'id="mirror"' in h), "")
+
+
+def _control_text(b: FakeBrowser) -> str:
+    html = mirror_html(b)
+    return html.split('id="mirror-control">')[1].split("<")[0] if html else ""
+
+
+def test_the_panel_says_when_no_tab_drives_the_servos(make_playground):
+    app = make_playground(mirror="emulator")
+    hub = app.mirror_hub
+    first = FakeBrowser(app.port)
+    first.wait_readout()
+    second = FakeBrowser(app.port)
+    try:
+        second.wait_readout()
+        _wait(lambda: _control_text(second) ==
+              "another tab drives the servos (press take control)", 5.0, "another tab holds")
+        first.close()
+        _wait(lambda: hub.holder is None, 5.0, "the holder to let go")
+        _wait(lambda: _control_text(second) == "no tab drives the servos (press take control)",
+              5.0, f"'no tab drives', panel says {_control_text(second)!r}")
+        second.click("take control")
+        _wait(lambda: _control_text(second) == "this tab drives the servos", 5.0, "this tab")
+    finally:
+        first.close()
+        second.close()
