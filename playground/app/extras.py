@@ -31,6 +31,7 @@ from ..lessons import load_lessons, render
 from ..recording import Recording
 from ..tables import CONTROL_RATE_HZ, DAMPING_STEP_M
 from . import scene as sc
+from .readouts import KAPPA_SINGULAR
 
 if TYPE_CHECKING:
     from .session import Session, Settings
@@ -42,7 +43,6 @@ MAP_METRICS = ("off", "manipulability", "condition", "sigma_min")
 MAP_LABELS = {"manipulability": "w", "condition": "κ (log10)", "sigma_min": "σ_min"}
 MAP_CELLS = 256             # grid points per side of a workspace map
 MAP_CACHE_SIZE = 16         # maps kept for all tabs (the presets have 12: 2 arms × 3 × 2)
-KAPPA_SINGULAR = 1e3        # κ from here up reads as "singular" (the map's top colour)
 
 # A perceptual dark-to-light map (viridis-like anchors), interpolated.
 _CMAP = np.array([(68, 1, 84), (59, 82, 139), (33, 145, 140), (94, 201, 98), (253, 231, 37)],

@@ -2,7 +2,7 @@
 
 Labels use the article's symbols (σ1, σ2, κ, w, det J, λ). Every value cell carries an ``id``
 (``ro-<name>``) so a browser test can find it; a figure that is infinite at a singularity is
-shown as ∞, never as NaN.
+shown as ∞, never as NaN. κ is highlighted from :data:`KAPPA_SINGULAR` up.
 """
 
 from __future__ import annotations
@@ -15,6 +15,10 @@ import numpy as np
 
 from ..kinematics.metrics import Metrics
 from ..kinematics.numeric import IKResult, Status
+
+KAPPA_SINGULAR = 1e3
+"""From this condition number up a pose counts as singular for teaching: the readout highlights
+κ and the workspace map's κ colour scale tops out here."""
 
 STATUS_TEXT = {
     Status.CONVERGED: "converged",
@@ -60,7 +64,8 @@ def readout_html(r: Readout) -> str:
         rows.append((f"q-{name}", name, f"{q + 0.0:8.3f}°", False))
     for i, s in enumerate(m.sigma):
         rows.append((f"sigma{i + 1}", f"σ{i + 1}", f"{s:.6f}", False))
-    rows.append(("kappa", "κ = σ1/σmin", fmt(m.condition, ".1f"), m.singular))
+    rows.append(("kappa", "κ = σ1/σmin", fmt(m.condition, ".1f"),
+                 m.singular or m.condition >= KAPPA_SINGULAR))
     rows.append(("w", "manipulability w", f"{m.manipulability:.7f}", False))
     if m.det is not None:
         rows.append(("det", "det J", f"{m.det:.7f}", False))

@@ -883,3 +883,24 @@ def test_switching_an_objective_on_zeroes_the_self_motion(playground, browser):
     # The pose shown is the objective's own.
     assert np.array_equal(session.q, session._base.q)
     assert_printed(r["ro-w"], metrics(PLANAR3, session._base.q).manipulability, what="w")
+
+
+def _highlighted(r: Readout, cell: str) -> bool:
+    style = r.html.split(f'id="{cell}"')[1].split(">")[0]
+    return "background" in style
+
+
+@pytest.mark.parametrize("theta2_deg, singular", [(45.0, False), (8.0, False), (0.05, True),
+                                                  (0.0001, True)])
+def test_kappa_is_highlighted_from_the_teaching_threshold_up(playground, browser, theta2_deg,
+                                                             singular):
+    """κ ≥ 1000 (the workspace map's "singular" end) is highlighted, finite or not."""
+    q = np.radians([20.0, theta2_deg])
+    m = metrics(PLANAR2, q)
+    assert (m.condition >= 1e3) is singular, m.condition
+    b = browser()
+    b.wait_readout()
+    r = drag_and_wait(b, fk_pose(PLANAR2, q)[:3, 3])   # analytic: exactly this pose
+    assert_printed(r["ro-q-theta2"], theta2_deg, what="θ2")
+    assert _highlighted(r, "ro-kappa") is singular, r["ro-kappa"]
+    assert not _highlighted(r, "ro-w")
