@@ -262,37 +262,43 @@ class Extras:
     # --- callbacks: record requests only ---------------------------------------------------
 
     def _wire(self) -> None:
+        from .session import MAX_ITER_LIMIT, _boolean, _one_of, _whole
+
         s = self.s
 
-        def user(handle, fn):  # records only: runs on the event loop, in order with drags
-            @handle.on_update
-            async def _(event: viser.GuiEvent) -> None:
-                if event.client_id is not None:
-                    fn(event.target.value)
-
-        def set_lang(v):
-            if v in self.lessons:
-                self.lesson_dd.options = self._titles(v)
-                self.lesson_dd.value = self._titles(v)[0]
-
-        user(self.lang_dd, set_lang)
+        @self.lang_dd.on_update
+        async def _(event: viser.GuiEvent) -> None:  # no waiting: safe on the event loop
+            if event.client_id is None:
+                return
+            v = event.target.value
+            if v not in self.lessons:
+                s.request(rejected=f"ignored language = {v!r}: expected one of "
+                                   f"{', '.join(self.lessons)}")
+                return
+            self.lesson_dd.options = self._titles(v)
+            self.lesson_dd.value = self._titles(v)[0]
 
         @self.open_btn.on_click
         async def _(event: viser.GuiEvent) -> None:  # records only: in order with drags
             lang = self.lang_dd.value
-            titles = self._titles(lang)
-            if self.lesson_dd.value in titles:
-                slug = self.lessons[lang][titles.index(self.lesson_dd.value)].slug
-                s.request(lesson=f"{lang}/{slug}", lesson_seq=s.settings.lesson_seq + 1)
+            titles = self._titles(lang) if lang in self.lessons else ()
+            if self.lesson_dd.value not in titles:
+                s.request(rejected=f"ignored lesson = {self.lesson_dd.value!r}: expected the "
+                                   f"title of a lesson in {lang!r}")
+                return
+            slug = self.lessons[lang][titles.index(self.lesson_dd.value)].slug
+            s.request(lesson=f"{lang}/{slug}", lesson_seq=s.settings.lesson_seq + 1)
 
-        user(self.replay_cb, lambda v: s.request(replay=bool(v)))
-        user(self.replay_sl, lambda v: s.request(replay_k=int(v)))
-        user(self.compare_cb, lambda v: s.request(compare=bool(v)))
-        user(self.map_dd, lambda v: s.request(map_metric=v) if v in MAP_METRICS else None)
+        # The iterate slider runs up to the last iterate of a solve of at most MAX_ITER_LIMIT.
+        s.control(self.replay_cb, "replay iterates", _boolean, lambda v: {"replay": v})
+        s.control(self.replay_sl, "iterate", _whole(0, MAX_ITER_LIMIT),
+                  lambda v: {"replay_k": v})
+        s.control(self.compare_cb, "pinv vs DLS", _boolean, lambda v: {"compare": v})
+        s.control(self.map_dd, "map", _one_of(MAP_METRICS), lambda v: {"map_metric": v})
 
         @self.rec_btn.on_click
         async def _(event: viser.GuiEvent) -> None:  # records only: in order with drags
-            s.request(recording=not s.settings.recording)
+            s.request(recording=not s.settings.recording, rejected="")
 
         @self.save_btn.on_click
         def _(event: viser.GuiEvent) -> None:

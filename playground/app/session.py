@@ -57,6 +57,7 @@ SELF_MOTION_MAX_RAD = 1.5   # the self-motion slider's range
 OBJECTIVE_MIN_GAIN = 1e-4   # a null-space objective steps on while a step improves it this much
 DISPLAY_LIMIT_M = 100.0     # targets farther than this are drawn at this distance (same ray)
 DEFAULT_MAX_ITER = 100      # the max-iterations slider's default
+MAX_ITER_LIMIT = 1000       # the most iterations a (websocket) client may ask for
 RESTARTS = 2                # seed poses a failed solve retries from, at the default cap and up
 
 
@@ -253,29 +254,12 @@ class Session:
 
     def _wire_gui(self) -> None:
         labels_to_solver = {v: k for k, v in SOLVER_LABELS.items()}
-
-        def on(handle, label: str, check, apply):
-            """Validate what the browser sent (a websocket peer can send anything), then record.
-
-            Like the gizmo's, these callbacks only record, so they run on viser's event loop:
-            a value changed before a drag is then recorded before that drag."""
-            @handle.on_update
-            async def _(event: viser.GuiEvent) -> None:
-                if event.client_id is None:  # written by the worker, not the user
-                    return
-                value = event.target.value
-                try:
-                    clean = check(value)
-                except (TypeError, ValueError, KeyError):
-                    self.request(rejected=f"ignored {label} = {value!r}: expected {check.__doc__}")
-                    return
-                self.request(rejected="", **apply(clean))
-
+        on = self.control
         on(self.arm_dd, "arm", _one_of(tuple(PRESETS)), lambda v: {"arm": v})
         on(self.solver_dd, "solver", _one_of(tuple(labels_to_solver)),
            lambda v: {"solver": labels_to_solver[v]})
         on(self.lam_sl, "λ", _number(0.0, 1.0), lambda v: {"lam": v})
-        on(self.iter_sl, "max iterations", _whole(1, 1000), lambda v: {"max_iter": v})
+        on(self.iter_sl, "max iterations", _whole(1, MAX_ITER_LIMIT), lambda v: {"max_iter": v})
         on(self.tol_dd, "tolerance", _tolerance, lambda v: {"tol_m": v})
         on(self.textbook_cb, "textbook iteration", _boolean, lambda v: {"textbook": v})
         on(self.branch_dd, "branch", _one_of(("nearest", "up", "down")),
@@ -294,6 +278,26 @@ class Session:
             with self._lock:
                 count = self.settings.reset + 1
             self.request(reset=count, rejected="")
+
+    def control(self, handle, label: str, check, apply) -> None:
+        """Wire a control: validate what the browser sent (a websocket peer can send anything),
+        then record ``apply(value)``; a value that fails ``check`` is reported, not recorded.
+
+        Like the gizmo's, these callbacks only record, so they run on viser's event loop: a
+        value changed before a drag is then recorded before that drag. (A value of the wrong
+        type for a slider, such as "abc", is dropped by viser itself before this sees it.)"""
+        @handle.on_update
+        async def _(event: viser.GuiEvent) -> None:
+            if event.client_id is None:  # written by the worker, not the user
+                return
+            value = event.target.value
+            try:
+                clean = check(value)
+            except (TypeError, ValueError, KeyError):
+                self.request(rejected=f"ignored {label} = {_value_text(value)}: expected "
+                                      f"{check.__doc__}")
+                return
+            self.request(rejected="", **apply(clean))
 
     # --- scene -----------------------------------------------------------------------------
 
@@ -414,6 +418,8 @@ class Session:
             self._reset_seen = s.reset
             s = self._apply_reset(get_arm(s.arm), rebuild=arm_changed)
         arm = self.arm
+        if s.solver == "analytic" and arm.name not in ANALYTIC_ARMS:
+            s = self._no_closed_form(arm, s)
         q_prev = self.q.copy()
         t0 = time.perf_counter()
         key = solve_key(s)  # what needs a new solve
@@ -487,12 +493,21 @@ class Session:
         self._hist.clear()
         return s
 
+    def _no_closed_form(self, arm: Arm, s: Settings) -> Settings:
+        """"analytic" was picked for an arm without a closed form: keep the solver it had (the
+        dropdown goes back to it) and say so."""
+        last = self._last_settings.solver if self._last_settings is not None else "adaptive"
+        keep = last if last != "analytic" else "adaptive"
+        why = (f"ignored solver = 'analytic': {arm.name} has no closed-form solution, so it "
+               f"stays {SOLVER_LABELS[keep]}")
+        self.note(solver=keep, rejected=why)
+        self.solver_dd.value = SOLVER_LABELS[keep]
+        return s.but(solver=keep, rejected=why)
+
     def _solve(self, arm: Arm, s: Settings, start: np.ndarray) -> IKResult:
         position = np.array(s.target_m[: arm.position_dim])
         rotation = wxyz_to_matrix(s.target_wxyz) if arm.task == "pose" else None
         solver = s.solver
-        if solver == "analytic" and (arm.name not in ANALYTIC_ARMS):
-            solver = "adaptive"
         objective = None
         if s.objective != "none" and arm.dof > arm.position_dim and arm.task != "pose":
             objective = NullSpaceObjective(s.objective, gain=s.gain,
@@ -709,6 +724,13 @@ def _numbers_text(values) -> str:
         return "(" + ", ".join(f"{float(v):.4g}" for v in np.ravel(values)) + ")"
     except (TypeError, ValueError):
         return repr(values)
+
+
+def _value_text(v) -> str:
+    """A value a control received, readably (viser hands a slider's 1e308 over as an int)."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return format(v, ".6g")
+    return repr(v)
 
 
 def _rejected_text(what: str, position, wxyz) -> str:

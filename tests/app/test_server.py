@@ -904,3 +904,51 @@ def test_kappa_is_highlighted_from_the_teaching_threshold_up(playground, browser
     assert_printed(r["ro-q-theta2"], theta2_deg, what="θ2")
     assert _highlighted(r, "ro-kappa") is singular, r["ro-kappa"]
     assert not _highlighted(r, "ro-w")
+
+
+def test_analytic_on_an_arm_without_a_closed_form_says_so(playground, browser):
+    b = _planar3_tab(browser)
+    set_and_wait(b, "solver", "pseudoinverse")
+    r = set_and_wait(b, "solver", "analytic", lambda r: "closed-form" in r["ro-message"])
+    assert "planar3" in r["ro-message"] and "pseudoinverse" in r["ro-message"], r["ro-message"]
+    b.wait_for(lambda: b.c.element("solver").value == "pseudoinverse", 3.0,
+               "the dropdown back on the solver in use")
+    assert _session(playground).settings.solver == "pinv"
+    r = drag_and_wait(b, (0.25, 0.12, 0.0))
+    assert r["ro-status"] == "converged" and "closed-form" not in r["ro-message"]
+    assert number(r["ro-iterations"]) >= 1                 # a numeric solve, as shown
+
+
+# (viser itself turns a checkbox's value into a bool, and drops a slider value that is no
+# number, before any callback sees it.)
+EXPLORE_WIRE_VALUES = {
+    "iterate-huge": ("iterate", 1e308, "1e+308", "a whole number from 0 to 1000"),
+    "iterate-negative": ("iterate", -5, "-5", "a whole number from 0 to 1000"),
+    "map-unknown": ("map", "heat", "'heat'", "one of off, manipulability"),
+    "language-unknown": ("language", "fr", "'fr'", "one of en, ko"),
+}
+
+
+@pytest.mark.parametrize("case", list(EXPLORE_WIRE_VALUES))
+def test_explore_controls_say_what_they_ignored(playground, browser, case):
+    """Like the Solve controls: name what was received and what was expected, hold the rest;
+    a valid value of any control clears the message."""
+    label, value, shown, expected = EXPLORE_WIRE_VALUES[case]
+    b = browser()
+    b.wait_readout()
+    r = set_and_wait(b, label, value, lambda r: "ignored" in r["ro-message"])
+    assert f"ignored {label} = {shown}: expected {expected}" in r["ro-message"], r["ro-message"]
+    assert playground.worker.errors == 0
+    r = set_and_wait(b, "pinv vs DLS", True, lambda r: "ignored" not in r["ro-message"])
+    assert r["ro-status"] == "converged"
+    assert drag_and_wait(b, (0.25, 0.10, 0.0))["ro-status"] == "converged"
+
+
+def test_opening_a_lesson_that_is_not_there_says_so(playground, browser):
+    b = browser()
+    b.wait_readout()
+    b.set_value("lesson", "no such lesson")
+    m = b.readout_mark()
+    b.click("open lesson")
+    r = b.wait_readout(lambda r: "ignored lesson" in r["ro-message"], since=m)
+    assert "'no such lesson'" in r["ro-message"]
