@@ -6,7 +6,9 @@ place that solves: viser's callbacks just record requests (see :mod:`.session`).
 
 from __future__ import annotations
 
+import errno
 import ipaddress
+import socket
 import sys
 import threading
 import time
@@ -94,6 +96,7 @@ class Playground:
         # viser fails on its own thread for a bad port, and the server then never starts.
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise InvalidInput(f"port must be 1 to 65535 (or 0 for any free port), got {port!r}")
+        check_host(host, port)
         self.urdf_paths: dict[str, Path] = {}
         if urdf is not None:
             from ..robots import arm_from_urdf
@@ -174,6 +177,34 @@ class Playground:
         self.server.stop()
 
 
+def check_host(host: str, port: int) -> None:
+    """Fail at once, naming ``host``, when it cannot be served on: viser would try 1000 ports
+    without a word and then hang. A port already in use is fine (viser takes the next one)."""
+    expected = "an address of this machine, such as 127.0.0.1, ::1 or 0.0.0.0"
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(
+            host, 0, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)[0]
+    except socket.gaierror as exc:
+        raise InvalidInput(f"cannot serve on host {host!r}: it does not resolve "
+                           f"({exc.strerror}); expected {expected}") from None
+    with socket.socket(family, kind, proto) as probe:
+        try:
+            probe.bind((address[0], port, *address[2:]))
+        except OSError as exc:
+            if exc.errno != errno.EADDRINUSE:
+                raise InvalidInput(f"cannot serve on host {host!r} port {port}: binding "
+                                   f"{address[0]} fails ({exc.strerror}); expected "
+                                   f"{expected}") from None
+
+
+def browser_url(host: str, port: int) -> str:
+    """The address to open for a server bound to ``host`` (IPv6 literals in brackets)."""
+    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
+    if ":" in shown:
+        shown = f"[{shown}]"
+    return f"http://{shown}:{port}/"
+
+
 def is_loopback(host: str) -> bool:
     if host in LOOPBACK_HOSTS:
         return True
@@ -187,21 +218,20 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
           urdf: str | None = None, tip_link: str | None = None, mirror: str | None = None,
           calibration: str | None = None, mirror_device: str = "firmware") -> int:
     """Run the playground until Ctrl-C."""
-    if not is_loopback(host):
-        print(f"ik-playground: WARNING: binding {host}: anyone who can reach port {port} can "
-              f"steer the arm (and, with a hardware mirror, the servos). There is no login.",
-              file=sys.stderr)
     # The solver thread and viser's event loop share the GIL. Python hands it over every 5 ms
     # by default, so a drag event could wait that long just to be read; 1 ms keeps a busy
     # worker from holding up the event loop (and the readouts it sends) for long.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = Playground(host, port, arm_name, urdf, tip_link, mirror, calibration, mirror_device)
+    if not is_loopback(host):  # once it is bound: a host that fails gets one line, the error
+        print(f"ik-playground: WARNING: binding {host}: anyone who can reach port {app.port} "
+              f"can steer the arm (and, with a hardware mirror, the servos). There is no login.",
+              file=sys.stderr)
     if mirror is not None:
         print(f"ik-playground: mirroring {app.arm_name} to {mirror} ({mirror_device}); the "
               f"first tab drives it, E-STOP is on the Hardware tab, Ctrl-C stops the servos",
               flush=True)
-    shown = "127.0.0.1" if host in ("0.0.0.0", "::") else host
-    print(f"ik-playground: open http://{shown}:{app.port}/ in a browser (Ctrl-C stops)",
+    print(f"ik-playground: open {browser_url(host, app.port)} in a browser (Ctrl-C stops)",
           flush=True)
     try:
         while True:

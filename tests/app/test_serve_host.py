@@ -1,0 +1,82 @@
+"""`serve --host`: a host that cannot be served on fails at once with one line naming it (viser
+alone tries 1000 ports in silence and then hangs), and IPv6 hosts print a usable URL."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import threading
+import urllib.request
+
+import pytest
+
+from playground.app.server import Playground, browser_url
+from playground.kinematics.errors import InvalidInput
+
+
+def serve(*args: str, timeout: float = 30.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "playground.cli", "serve", *args],
+                          capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize("host, why", [
+    ("192.0.2.7", "binding 192.0.2.7 fails"),          # TEST-NET-1: never this machine's
+    ("nonexistent.invalid", "it does not resolve"),     # .invalid never resolves (RFC 2606)
+])
+def test_a_host_that_cannot_be_served_on_fails_at_once(host, why):
+    proc = serve("--host", host, "--port", "0")
+    assert proc.returncode == 2, (proc.returncode, proc.stderr)
+    err = proc.stderr.strip()
+    assert "\n" not in err and "Traceback" not in err, proc.stderr
+    assert f"cannot serve on host {host!r}" in err and why in err, err
+    assert "expected an address of this machine" in err
+    assert "open http" not in proc.stdout
+
+
+def test_the_playground_checks_its_host_before_anything_starts():
+    raised: list[BaseException] = []
+
+    def build() -> None:  # on a thread: without the check this never returns
+        try:
+            Playground("192.0.2.7", 0).stop()
+        except BaseException as exc:
+            raised.append(exc)
+
+    t = threading.Thread(target=build, daemon=True)
+    t.start()
+    t.join(20.0)
+    assert not t.is_alive(), "Playground('192.0.2.7', 0) still starting after 20 s"
+    assert raised and isinstance(raised[0], InvalidInput), raised
+    assert "cannot serve on host '192.0.2.7' port 0" in str(raised[0])
+
+
+def test_ipv6_urls_are_bracketed():
+    assert browser_url("::1", 8477) == "http://[::1]:8477/"
+    assert browser_url("127.0.0.1", 8477) == "http://127.0.0.1:8477/"
+    assert browser_url("0.0.0.0", 80) == "http://127.0.0.1:80/"
+
+
+def test_serve_on_ipv6_loopback_prints_a_url_that_opens():
+    proc = subprocess.Popen([sys.executable, "-m", "playground.cli", "serve", "--host", "::1",
+                             "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        found = threading.Event()
+        lines: list[str] = []
+
+        def read() -> None:  # viser prints its own banner first
+            for line in proc.stdout:
+                lines.append(line)
+                if line.startswith("ik-playground: open"):
+                    found.set()
+                    return
+
+        threading.Thread(target=read, daemon=True).start()
+        assert found.wait(30.0), lines
+        assert lines[-1].startswith("ik-playground: open http://[::1]:"), lines
+        url = lines[-1].split("open ")[1].split()[0]
+        with urllib.request.urlopen(url, timeout=10) as page:
+            assert page.status == 200
+    finally:
+        proc.terminate()
+        proc.wait(10)
