@@ -424,8 +424,9 @@ class Extras:
             f"λ <span id='replay-lambda'>{it.lam:.4g}</span>, σ_min {it.sigma_min:.4g}</div>")
 
     def _compare(self, arm: Arm, st: Settings, q_prev: np.ndarray) -> None:
-        if st.target_m != self._cmp_target or self._cmp_from is None:
-            self._cmp_from, self._cmp_target = q_prev.copy(), st.target_m
+        target = (st.target_m, st.reset, st.lesson_seq)  # a reset or lesson sets it anew
+        if target != self._cmp_target or self._cmp_from is None:
+            self._cmp_from, self._cmp_target = q_prev.copy(), target
         show = st.compare and arm.task != "pose"
         self.pinv_ghost.set_visible(show)
         self.dls_ghost.set_visible(show)

@@ -430,3 +430,27 @@ def test_lesson_4s_pinv_past_the_ring_drops_sigma2_to_almost_zero(playground, br
     r = drag_and_wait(b, (0.36, 0.05, 0.0))                 # just past the 0.35 m ring
     assert b.element("solver").value == "pseudoinverse"
     assert number(r["ro-sigma2"]) <= 1e-3 * number(r["ro-sigma1"]), r.cells
+
+
+def test_pinv_against_dls_after_a_reset_starts_from_home(playground, browser):
+    """A reset sets the home target anew: the step is then from the home pose, even when the
+    target was already exactly there."""
+    from playground.kinematics.fk import fk_pose
+
+    b = browser()
+    b.wait_readout()
+    b.set_value("pinv vs DLS", True)
+    _open_lesson(b, load_lessons("en")[4])                  # from (30°, 1°)
+    home_tip = tuple(float(v) for v in fk_pose(PLANAR2, PLANAR2.home)[:3, 3])
+    drag_and_wait(b, home_tip)                              # from the lesson's solved pose
+    m = b.readout_mark()
+    b.click("reset")
+    b.wait_readout(since=m, what="the reset")
+
+    def shown_from():
+        text = html_with(b, 'id="compare"')
+        return numbers(text.split("id='cmp-from'>")[1].split("</span>")[0]) if text else None
+
+    home = np.degrees(PLANAR2.home)
+    b.wait_for(lambda: shown_from() is not None and np.allclose(shown_from(), home, atol=5e-4),
+               3.0, "the step from the home pose")
