@@ -217,7 +217,11 @@ def is_loopback(host: str) -> bool:
 def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
           urdf: str | None = None, tip_link: str | None = None, mirror: str | None = None,
           calibration: str | None = None, mirror_device: str = "firmware") -> int:
-    """Run the playground until Ctrl-C."""
+    """Run the playground until Ctrl-C (or SIGTERM/SIGHUP, which stop the same way: with a
+    mirror, the servos get their stop frame)."""
+    from ..hardware.commands import stop_on_terminate
+
+    stop_on_terminate()
     # The solver thread and viser's event loop share the GIL. Python hands it over every 5 ms
     # by default, so a drag event could wait that long just to be read; 1 ms keeps a busy
     # worker from holding up the event loop (and the readouts it sends) for long.

@@ -1,11 +1,14 @@
-"""`serve --host`: a host that cannot be served on fails at once with one line naming it (viser
-alone tries 1000 ports in silence and then hangs), and IPv6 hosts print a usable URL."""
+"""`serve` as a process: a host that cannot be served on fails at once with one line naming it
+(viser alone tries 1000 ports in silence and then hangs), IPv6 hosts print a usable URL, and
+SIGTERM stops it the way Ctrl-C does."""
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 import threading
+import time
 import urllib.request
 
 import pytest
@@ -80,3 +83,22 @@ def test_serve_on_ipv6_loopback_prints_a_url_that_opens():
     finally:
         proc.terminate()
         proc.wait(10)
+
+
+def test_sigterm_stops_the_server_like_ctrl_c():
+    proc = subprocess.Popen([sys.executable, "-m", "playground.cli", "serve", "--port", "0",
+                             "--mirror", "emulator"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if "in a browser" in line or not line:
+                break
+        assert "in a browser" in line
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err           # it ran its shutdown (and the mirror's stop)
+    assert "ik-playground: stopped" in err
