@@ -62,13 +62,13 @@ from .kinematics.errors import InvalidInput
 from .kinematics.fk import fk_position
 from .kinematics.jacobian import position_jacobian
 from .kinematics.maps import singular_radii
-from .kinematics.metrics import SERVO_LIMIT_DEG_S, metrics, step_speed_deg_s
+from .kinematics.metrics import SERVO_LIMIT_DEG_S, metrics
 from .kinematics.numeric import (
     IKResult,
     SolverOptions,
-    damped_step,
     null_space_projector,
     null_space_step,
+    step_figures,
 )
 from .kinematics.solve import ALL_SOLVERS, BRANCH_CHOICES, solve
 
@@ -81,6 +81,15 @@ PLACEHOLDER = re.compile(r"\{\{\s*([A-Za-z_][A-Za-z0-9_]*)\s*\}\}")
 
 TEXTBOOK_TOL_M = 1e-6
 TEXTBOOK_MAX_ITER = 200
+
+
+def textbook_options(solver: str, lam: float, tol_m: float = TEXTBOOK_TOL_M,
+                     max_iter: int = TEXTBOOK_MAX_ITER) -> SolverOptions:
+    """The article's plain iteration, as lessons quote it and the playground runs it: no step
+    cap, no restarts. ``lam`` is the fixed λ for dls and λ_max for adaptive, as the
+    playground's λ slider sets them."""
+    return SolverOptions(solver=solver, lam=lam, lam_max=max(lam, 1e-6), tol_m=tol_m,
+                         max_iter=max_iter)
 NULL_STEP_RAD = 0.05
 """Length of the null-space step the drift figures take [rad]."""
 
@@ -260,6 +269,9 @@ def setup_from_fields(fields: dict, source: str = "lesson") -> LessonSetup:
     lam = _numbers(fields, "lambda", source, 1)[0] if "lambda" in fields else 0.0
     if lam < 0:
         raise InvalidInput(f"{source}: lambda must be ≥ 0 [m], got {lam}")
+    if solver in ("dls", "adaptive") and "lambda" not in fields:
+        raise InvalidInput(f"{source}: a lesson with solver {solver} needs 'lambda' (its "
+                           f"damping [m]), so that its figures and the playground use one λ")
     branch = fields.get("branch", "nearest")
     if branch not in BRANCHES:
         raise InvalidInput(f"{source}: branch {branch!r} is not one of {', '.join(BRANCHES)}")
@@ -384,8 +396,7 @@ class _Context:
         if solver == "analytic":
             return solve(self.arm, self.target, solver="analytic", q0=self.start,
                          branch=s.branch)
-        opts = SolverOptions(solver=solver, lam=s.lam, tol_m=TEXTBOOK_TOL_M,
-                             max_iter=TEXTBOOK_MAX_ITER)
+        opts = textbook_options(solver, s.lam)
         return solve(self.arm, self.target, solver=solver, q0=self.start, options=opts,
                      history=True)
 
@@ -437,11 +448,8 @@ class _Context:
     # -- one damped step at the start pose --
     def damped(self, lam: float) -> tuple[float, float, float]:
         """(|Δq| [°], speed [°/s], tool motion [mm]) of one step of ``step_m``."""
-        J, e = self.jacobian, self.setup.step(self.arm)
-        dq = damped_step(J, e, lam)
-        return (math.degrees(float(np.linalg.norm(dq))),
-                float(step_speed_deg_s(dq, self.setup.rate_hz)),
-                float(np.linalg.norm(J @ dq) * 1000))
+        f = step_figures(self.jacobian, self.setup.step(self.arm), lam, self.setup.rate_hz)
+        return f.size_deg, f.speed_deg_s, f.motion_mm
 
     @cached_property
     def pinv(self):

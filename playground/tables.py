@@ -13,13 +13,13 @@ import numpy as np
 from .kinematics.arm import get_arm
 from .kinematics.fk import fk_position
 from .kinematics.jacobian import position_jacobian
-from .kinematics.metrics import condition_number, singular_values, step_speed_deg_s
+from .kinematics.metrics import condition_number, singular_values
 from .kinematics.numeric import (
     SolverOptions,
-    damped_step,
     null_space_projector,
     null_space_step,
     solve_numeric,
+    step_figures,
 )
 
 SINGULARITY_THETA1_DEG = 30.0
@@ -68,11 +68,9 @@ def damping_rows() -> list[DampingRow]:
     J = position_jacobian(arm, np.radians(DAMPING_POSE_DEG))
     rows = []
     for lam in DAMPING_LAMBDAS:
-        dq = damped_step(J, np.array(DAMPING_STEP_M), lam)
-        n = float(np.linalg.norm(dq))
-        rows.append(DampingRow(lam, n, float(np.degrees(n)),
-                               float(step_speed_deg_s(dq, CONTROL_RATE_HZ)),
-                               float(np.linalg.norm(J @ dq) * 1000)))
+        f = step_figures(J, np.array(DAMPING_STEP_M), lam, CONTROL_RATE_HZ)
+        rows.append(DampingRow(lam, float(np.linalg.norm(f.dq_rad)), f.size_deg,
+                               f.speed_deg_s, f.motion_mm))
     return rows
 
 

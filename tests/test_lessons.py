@@ -211,6 +211,10 @@ def test_a_minimal_lesson_parses():
      "'solver' is given twice"),
     (GOOD_FRONT.replace("solver: analytic\n", "solver analytic\n"),
      "line 4: expected 'key: value'"),
+    (GOOD_FRONT.replace("solver: analytic", "solver: dls"),
+     "a lesson with solver dls needs 'lambda'"),
+    (GOOD_FRONT.replace("solver: analytic", "solver: adaptive"),
+     "a lesson with solver adaptive needs 'lambda'"),
 ])
 def test_malformed_lessons(text, message):
     with pytest.raises(InvalidInput, match=message):

@@ -25,8 +25,7 @@ from ..kinematics.arm import Arm
 from ..kinematics.errors import PlaygroundError
 from ..kinematics.jacobian import position_jacobian
 from ..kinematics.maps import planar_metric_map
-from ..kinematics.metrics import step_speed_deg_s
-from ..kinematics.numeric import IKResult, damped_step
+from ..kinematics.numeric import IKResult, step_figures
 from ..lessons import load_lessons, render
 from ..recording import Recording
 from ..tables import CONTROL_RATE_HZ, DAMPING_STEP_M
@@ -166,15 +165,10 @@ def compare_step(arm: Arm, q: np.ndarray, step_m: np.ndarray, lam: float) -> Ste
     """``J⁺e`` against ``Jᵀ(JJᵀ + λ²I)⁻¹e`` at ``q`` for the tool step ``e = step_m``, computed
     from J and e as the article does (not by solving to a target)."""
     J = position_jacobian(arm, q)
-    dq_p = damped_step(J, step_m, 0.0)
-    dq_d = damped_step(J, step_m, lam)
-    return StepComparison(q, q + dq_p, q + dq_d,
-                          float(np.degrees(np.linalg.norm(dq_p))),
-                          float(np.degrees(np.linalg.norm(dq_d))),
-                          float(step_speed_deg_s(dq_p, CONTROL_RATE_HZ)),
-                          float(step_speed_deg_s(dq_d, CONTROL_RATE_HZ)),
-                          float(np.linalg.norm(J @ dq_p) * 1000),
-                          float(np.linalg.norm(J @ dq_d) * 1000), lam)
+    p = step_figures(J, step_m, 0.0, CONTROL_RATE_HZ)
+    d = step_figures(J, step_m, lam, CONTROL_RATE_HZ)
+    return StepComparison(q, q + p.dq_rad, q + d.dq_rad, p.size_deg, d.size_deg,
+                          p.speed_deg_s, d.speed_deg_s, p.motion_mm, d.motion_mm, lam)
 
 
 def commanded_step(arm: Arm) -> np.ndarray:
@@ -275,6 +269,7 @@ class Extras:
                 s.request(rejected=f"ignored language = {v!r}: expected one of "
                                    f"{', '.join(self.lessons)}")
                 return
+            s.request(rejected="")
             self.lesson_dd.options = self._titles(v)
             self.lesson_dd.value = self._titles(v)[0]
 

@@ -179,7 +179,7 @@ class Playground:
 
 def check_host(host: str, port: int) -> None:
     """Fail at once, naming ``host``, when it cannot be served on: viser would try 1000 ports
-    without a word and then hang. A port already in use is fine (viser takes the next one)."""
+    without a word and then hang. A port in use or refused is fine (viser takes the next)."""
     expected = "an address of this machine, such as 127.0.0.1, ::1 or 0.0.0.0"
     try:
         family, kind, proto, _, address = socket.getaddrinfo(
@@ -191,10 +191,11 @@ def check_host(host: str, port: int) -> None:
         try:
             probe.bind((address[0], port, *address[2:]))
         except OSError as exc:
-            if exc.errno != errno.EADDRINUSE:
-                raise InvalidInput(f"cannot serve on host {host!r} port {port}: binding "
-                                   f"{address[0]} fails ({exc.strerror}); expected "
-                                   f"{expected}") from None
+            # Only these say the host is wrong; a port in use or refused (EACCES below 1024
+            # without root) is viser's to handle: it moves on to the next port.
+            if exc.errno in (errno.EADDRNOTAVAIL, errno.EAFNOSUPPORT):
+                raise InvalidInput(f"cannot serve on host {host!r}: binding {address[0]} "
+                                   f"fails ({exc.strerror}); expected {expected}") from None
 
 
 def browser_url(host: str, port: int) -> str:
@@ -227,17 +228,17 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
     # worker from holding up the event loop (and the readouts it sends) for long.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     app = Playground(host, port, arm_name, urdf, tip_link, mirror, calibration, mirror_device)
-    if not is_loopback(host):  # once it is bound: a host that fails gets one line, the error
-        print(f"ik-playground: WARNING: binding {host}: anyone who can reach port {app.port} "
-              f"can steer the arm (and, with a hardware mirror, the servos). There is no login.",
-              file=sys.stderr)
-    if mirror is not None:
-        print(f"ik-playground: mirroring {app.arm_name} to {mirror} ({mirror_device}); the "
-              f"first tab drives it, E-STOP is on the Hardware tab, Ctrl-C stops the servos",
+    try:  # from here on, a stop (Ctrl-C, SIGTERM) at any point still runs app.stop()
+        if not is_loopback(host):  # once it is bound: a host that fails gets one line
+            print(f"ik-playground: WARNING: binding {host}: anyone who can reach port "
+                  f"{app.port} can steer the arm (and, with a hardware mirror, the servos). "
+                  f"There is no login.", file=sys.stderr)
+        if mirror is not None:
+            print(f"ik-playground: mirroring {app.arm_name} to {mirror} ({mirror_device}); "
+                  f"the first tab drives it, E-STOP is on the Hardware tab, Ctrl-C stops the "
+                  f"servos", flush=True)
+        print(f"ik-playground: open {browser_url(host, app.port)} in a browser (Ctrl-C stops)",
               flush=True)
-    print(f"ik-playground: open {browser_url(host, app.port)} in a browser (Ctrl-C stops)",
-          flush=True)
-    try:
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:

@@ -42,7 +42,7 @@ from ..kinematics.numeric import (
 from ..kinematics.redundancy import objective_step
 from ..kinematics.rotations import matrix_to_wxyz, wxyz_to_matrix
 from ..kinematics.solve import ANALYTIC_ARMS, solve
-from ..lessons import TEXTBOOK_MAX_ITER, TEXTBOOK_TOL_M
+from ..lessons import TEXTBOOK_MAX_ITER, TEXTBOOK_TOL_M, textbook_options
 from . import scene as sc
 from .extras import Extras
 from .readouts import Readout, readout_html
@@ -552,7 +552,8 @@ class Session:
         # readouts show the numbers the text quotes.
         with self._lock:
             self.settings = self.settings.but(target_m=target, solver=setup.solver,
-                                    lam=float(setup.lam) if setup.lam else self.settings.lam,
+                                    lam=float(setup.lam) if setup.solver in ("dls", "adaptive")
+                                    else self.settings.lam,
                                     branch=setup.branch if setup.branch in
                                     ("nearest", "up", "down") else "nearest",
                                     tol_m=TEXTBOOK_TOL_M, max_iter=TEXTBOOK_MAX_ITER,
@@ -798,10 +799,12 @@ def _options(solver: str, lam: float, tol_m: float, max_iter: int,
     Below the default cap there are no restarts: a solve is then exactly ``max_iter`` steps
     from the pose on screen, so with 1 each frame shows one Newton step. The textbook
     iteration has neither the step cap nor restarts."""
-    restarts = RESTARTS if max_iter >= DEFAULT_MAX_ITER and not textbook else 0
-    return SolverOptions(solver=solver if solver != "analytic" else "adaptive", lam=lam,
-                         lam_max=max(lam, 1e-6), tol_m=tol_m, max_iter=max_iter,
-                         max_step_rad=None if textbook else 0.5, restarts=restarts)
+    solver = solver if solver != "analytic" else "adaptive"
+    if textbook:
+        return textbook_options(solver, lam, tol_m, max_iter)
+    restarts = RESTARTS if max_iter >= DEFAULT_MAX_ITER else 0
+    return SolverOptions(solver=solver, lam=lam, lam_max=max(lam, 1e-6), tol_m=tol_m,
+                         max_iter=max_iter, max_step_rad=0.5, restarts=restarts)
 
 
 def _last_lambda(result: IKResult) -> float | None:

@@ -140,7 +140,8 @@ def _positive(name: str, value, allow_zero: bool = False) -> float:
 
 def stop_on_terminate() -> None:
     """Make SIGTERM and SIGHUP (``kill``, a closed terminal) stop like Ctrl-C, so the
-    e-stop is sent on the way out instead of leaving the servos to the device's watchdog."""
+    e-stop is sent on the way out instead of leaving the servos to the device's watchdog.
+    A signal the process was started ignoring (``nohup`` ignores SIGHUP) stays ignored."""
     import signal
     import threading
 
@@ -151,8 +152,9 @@ def stop_on_terminate() -> None:
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
     for name in ("SIGTERM", "SIGHUP"):
-        if hasattr(signal, name):
-            signal.signal(getattr(signal, name), interrupt)
+        signum = getattr(signal, name, None)
+        if signum is not None and signal.getsignal(signum) is not signal.SIG_IGN:
+            signal.signal(signum, interrupt)
 
 
 def cmd_mirror(args) -> int:

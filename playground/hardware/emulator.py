@@ -8,8 +8,9 @@ frame, slews each servo toward its target at a finite speed, and trips a watchdo
 :class:`PtyEmulator` runs one on a thread behind a pseudo-terminal pair (``os.openpty``), so
 the host talks to it through a real serial device path with pyserial. Its ``path`` is a stable
 symlink (like ``/dev/serial/by-id/…``) that survives an unplug/replug. Faults to inject:
-corrupted responses (bad checksum), dropped acks, deafness (the watchdog trips), unplug
-(closes the master fd: the host sees EIO) and replug, and a reset (state lost, ``$READY``).
+corrupted responses (bad checksum), corrupted poses, dropped acks, deafness (the watchdog
+trips), unplug (closes the master fd: the host sees EIO) and replug, and a reset (state lost,
+``$READY``).
 
 Run one by hand: ``python -m playground.hardware.emulator --channels 3`` prints its path.
 """
@@ -109,6 +110,7 @@ class EmulatedDevice:
         self.enable_jump_us = 0.0
         self.corrupt_next = 0                 # fault: corrupt the checksum of the next N replies
         self.drop_next_acks = 0               # fault: swallow the next N acks
+        self.garble_next_poses = 0            # fault: the next N $P arrive corrupted
         self._boot(time.monotonic() if now is None else now)
 
     def _boot(self, now: float) -> None:
@@ -155,6 +157,12 @@ class EmulatedDevice:
             self.counters.nacks[item.reason] += 1
             self.log.append(f"{now:.3f} nack {item.reason}: {item}")
             return self._reply(encode_nack(item.seq, item.reason))
+        if item.type == "P" and self.garble_next_poses > 0:   # as if a bit flipped on the wire
+            self.garble_next_poses -= 1
+            self.counters.nacks["checksum"] += 1
+            self.log.append(f"{now:.3f} nack checksum (injected)")
+            seq = item.fields[0] if item.fields else ""
+            return self._reply(encode_nack(int(seq) if seq.isdigit() else None, "checksum"))
         try:
             cmd = parse_host_command(item, channels=c.channels, min_us=c.min_us,
                                      max_us=c.max_us)
@@ -319,6 +327,11 @@ class PtyEmulator:
         """The next ``n`` replies go out with a wrong (but well-formed) checksum."""
         with self._lock:
             self.device.corrupt_next += n
+
+    def garble_poses(self, n: int = 1) -> None:
+        """The next ``n`` pose frames arrive corrupted: nacked as ``checksum``, not applied."""
+        with self._lock:
+            self.device.garble_next_poses += n
 
     def drop_acks(self, n: int = 1) -> None:
         """The next ``n`` acks are never sent."""

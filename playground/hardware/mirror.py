@@ -224,7 +224,7 @@ class Mirror:
         self._needs_ramp = True
         self._start_q: np.ndarray | None = None     # where the servos are believed to be
         # pose frames awaiting an answer (seq → pose sent), the last pose the device acked,
-        # and whether a nacked pose has us holding until every pose frame is answered
+        # and whether a pose refused as out of range has us holding (see _send_frame)
         self._unanswered: dict[int, tuple[float, ...]] = {}
         self._acked_q: tuple[float, ...] | None = None
         self._nack_hold = False
@@ -567,8 +567,11 @@ class Mirror:
             elif ev.kind == "nack":
                 c["nacks"] += 1
                 self._nack_reasons[ev.detail] = self._nack_reasons.get(ev.detail, 0) + 1
-                if self._unanswered.pop(ev.seq, None) is not None or ev.seq is None:
-                    self._nack_hold = True    # a pose (maybe) refused: see _send_frame
+                refused_pose = self._unanswered.pop(ev.seq, None) is not None
+                # Out of range keeps happening for as long as the target stays there; a
+                # checksum or format nack is one bad frame, which the next pose supersedes.
+                if refused_pose and ev.detail == "range":
+                    self._nack_hold = True
             elif ev.kind in _EVENT_COUNTERS:
                 c[_EVENT_COUNTERS[ev.kind]] += 1
                 if ev.kind == "missing_ack":
@@ -577,8 +580,10 @@ class Mirror:
                 s["firmware"], s["device_channels"] = ev.detail, ev.channels
         if ev.kind == "nack":
             self._report("nack", f"device rejected seq {ev.seq}: {ev.detail}"
-                         + ("; it keeps the last pose it accepted, and the mirror goes on "
-                            "from there" if self._nack_hold else ""), now)
+                         + ("; the pose is outside the board's pulse range, so the mirror "
+                            "holds at the last pose the board accepted until the target "
+                            "moves (keep the calibration inside the sketch's MIN_US/MAX_US)"
+                            if self._nack_hold else ""), now)
         elif ev.kind == "missing_ack":
             self._report("missing", f"no ack for seq {ev.seq} within "
                          f"{1e3 * self.link.ack_timeout_s:.0f} ms", now)
@@ -620,27 +625,32 @@ class Mirror:
             self._backoff = self.backoff_s[0]       # connected for 2 s: no longer flapping
         self._send_frame(now, due)
         self._read_and_handle(time.monotonic())
+        self._check_silence(time.monotonic())
+
+    def _check_silence(self, now: float) -> None:
+        """Frames go out but nothing comes back: stop sending poses (heartbeats only, which
+        the device holds on) until it answers, then ramp in again. Checked after reading, so
+        a tick that came late (a stalled host) reads the replies waiting for it first."""
+        if not (self.require_handshake and self.link.confirmed and
+                now - self._last_answer > self.silence_s):
+            return
+        self.link.confirmed = False
+        self._maestro_ready = False
+        self._needs_ramp = True
+        self._streaming = False
+        self._connected_at = now
+        self._handshake_reported = False
+        with self._lock:
+            self._s["streaming"] = False
+        self._error(f"{self.port_url} stopped answering ({1e3 * self.silence_s:.0f} ms "
+                    f"without a reply); sending no poses until it answers, then ramping "
+                    f"in again")
 
     def _heartbeat(self, now: float, due: float) -> None:
         data, seq = self.link.heartbeat(now)
         self._write("heartbeat", data, seq, due)
 
     def _send_frame(self, now: float, due: float) -> None:
-        if self.require_handshake and self.link.confirmed and \
-                now - self._last_answer > self.silence_s:
-            # Frames go out but nothing comes back: stop sending poses (heartbeats only,
-            # which the device holds on) until it answers, then ramp in again.
-            self.link.confirmed = False
-            self._maestro_ready = False
-            self._needs_ramp = True
-            self._streaming = False
-            self._connected_at = now
-            self._handshake_reported = False
-            with self._lock:
-                self._s["streaming"] = False
-            self._error(f"{self.port_url} stopped answering ({1e3 * self.silence_s:.0f} ms "
-                        f"without a reply); sending no poses until it answers, then ramping "
-                        f"in again")
         if isinstance(self.link, MaestroLink) and self.link.confirmed and \
                 not self._maestro_ready:
             # It answered a Get Errors, but the limits and positions were never set up.
@@ -662,19 +672,20 @@ class Mirror:
             self._write("heartbeat", data, seq, due)
             return
         if self._nack_hold and self._unanswered:
-            # The device refused a pose and kept its previous one; poses sent after it may
-            # still be in flight. Send none until all are answered, then go on from the
-            # last pose it accepted (at rest: it has been holding it).
+            # The board refused a pose as out of its range and stopped at the one before;
+            # poses sent after it may still be in flight. Send none until all are answered,
+            # then hold at the last pose it accepted (at rest: it is holding it) until a
+            # new target comes: heading for the same one would only be refused again.
             self._heartbeat(now, due)
             return
         if self._nack_hold:
             self._nack_hold = False
             if self._acked_q is not None:
                 self.filter.reset(self._acked_q, ramp_s=0.0)
-            else:                      # none accepted since connecting: start the ramp over
-                self.filter.reset(self._ramp_from)
+            else:                      # none accepted since connecting: where the ramp began
+                self.filter.reset(self._ramp_from, ramp_s=0.0)
             with self._lock:
-                self._consumed_id = -1   # feed the newest target again: the reset forgot it
+                self._consumed_id = self._submit_id
         if self._mismatch or self._estop:
             self._heartbeat(now, due)
             return

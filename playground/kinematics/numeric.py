@@ -238,6 +238,26 @@ def damped_step(J: np.ndarray, e: np.ndarray, lam: float = 0.0) -> np.ndarray:
     return _damped_step(J, e, lam**2)
 
 
+@dataclass(frozen=True)
+class StepFigures:
+    """One commanded step ``Δq = damped_step(J, e, λ)`` and what it means for the arm."""
+
+    dq_rad: np.ndarray       # the step
+    size_deg: float          # |Δq|
+    speed_deg_s: float       # |Δq| done in one control period
+    motion_mm: float         # |J Δq|: how far the tool moves, against the |e| asked for
+
+
+def step_figures(J: np.ndarray, e: np.ndarray, lam: float, rate_hz: float) -> StepFigures:
+    """The article's damping comparison for one λ (0: the pseudoinverse) at ``rate_hz``."""
+    from .metrics import step_speed_deg_s
+
+    dq = damped_step(J, e, lam)
+    return StepFigures(dq, math.degrees(float(np.linalg.norm(dq))),
+                       float(step_speed_deg_s(dq, rate_hz)),
+                       float(np.linalg.norm(np.asarray(J, dtype=float) @ dq)) * 1000.0)
+
+
 def _damped_step(J: np.ndarray, e: np.ndarray, lam2: float) -> np.ndarray:
     """:func:`damped_step` for inputs known to be good (``lam2`` is λ²)."""
     u, s, vt = np.linalg.svd(J, full_matrices=False)

@@ -50,7 +50,7 @@ def test_the_playground_checks_its_host_before_anything_starts():
     t.join(20.0)
     assert not t.is_alive(), "Playground('192.0.2.7', 0) still starting after 20 s"
     assert raised and isinstance(raised[0], InvalidInput), raised
-    assert "cannot serve on host '192.0.2.7' port 0" in str(raised[0])
+    assert "cannot serve on host '192.0.2.7': binding 192.0.2.7 fails" in str(raised[0])
 
 
 def test_ipv6_urls_are_bracketed():
@@ -102,3 +102,26 @@ def test_sigterm_stops_the_server_like_ctrl_c():
         proc.kill()
     assert proc.returncode == 0, err           # it ran its shutdown (and the mirror's stop)
     assert "ik-playground: stopped" in err
+
+
+def test_nohup_keeps_the_server_running_when_the_terminal_closes():
+    def ignore_hup():
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)     # what nohup does before exec
+
+    proc = subprocess.Popen([sys.executable, "-m", "playground.cli", "serve", "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=ignore_hup)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if "in a browser" in line or not line:
+                break
+        assert "in a browser" in line
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(1.0)
+        assert proc.poll() is None                 # still serving
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        proc.kill()

@@ -199,7 +199,7 @@ def test_device_reset_is_detected_and_ramped(emulator):
     assert emulator.device.enable_jump_us <= 2 * MAX_JUMP_US
 
 
-def test_a_refused_pose_leaves_the_servos_and_the_mirror_goes_on_from_there():
+def test_a_pose_out_of_the_boards_range_holds_at_the_last_accepted_pose():
     # The board accepts 800–2200 µs (a sketch with narrowed MIN_US/MAX_US); the host's
     # calibration allows 500–2500, so some poses are refused whole (nack "range").
     cfg = EmulatorConfig(channels=2, min_us=800, max_us=2200)
@@ -211,15 +211,34 @@ def test_a_refused_pose_leaves_the_servos_and_the_mirror_goes_on_from_there():
             assert m.wait_until(lambda s: s.arrived, 5.0)
             m.submit([low, 0.0])
             assert m.wait_until(lambda s: dict(s.nack_reasons).get("range", 0) > 0, 5.0)
-            m.submit([low, 0.6])                           # theta2 can't move meanwhile
             time.sleep(0.3)
-            m.submit([0.0, 0.6])                           # back in range
-            assert m.wait_until(lambda s: s.arrived, 5.0)
-            assert "keeps the last pose it accepted" in " ".join(m.state.events)
+            refused = dict(m.state.nack_reasons)["range"]
+            time.sleep(0.3)                 # it holds: heading for it again would be refused
+            assert dict(m.state.nack_reasons)["range"] == refused
+            assert "holds at the last pose the board accepted" in " ".join(m.state.events)
+            sid = m.submit([0.0, 0.6])                     # a new target, in range
+            assert m.wait_until(lambda s: s.submit_id_sent >= sid and s.arrived, 5.0)
         dev = emu.device
         # every pose the board applied is a limited step from the one before it
         assert dev.max_jump_us <= MAX_JUMP_US
         assert dev.target_us == list(CAL.pulses_us([0.0, 0.6]))
+
+
+def test_one_corrupted_pose_costs_one_frame_not_the_motion(emulator):
+    rec = Recorder()
+    with mirror(emulator.path, rec, ramp_s=0.1) as m:
+        assert m.wait_until(lambda s: s.streaming and not s.ramping, 3.0)
+        m.submit(TARGET)
+        time.sleep(0.1)                                    # moving at full speed
+        emulator.garble_poses(1)
+        assert m.wait_until(lambda s: dict(s.nack_reasons).get("checksum") == 1, 2.0)
+        assert m.wait_until(lambda s: s.arrived, 5.0)
+    # the next pose supersedes the lost one: no hold, no restart from rest
+    q = np.array([f.q_rad for f in rec.poses()])
+    accel = np.abs(np.diff(q, n=2, axis=0)) * RATE_HZ**2
+    assert accel.max() <= m.safety.max_step_change_rad * RATE_HZ**2 * (1 + 1e-9)
+    # on the board, skipping one frame is at most two frames' motion
+    assert emulator.device.max_jump_us <= 2 * MAX_JUMP_US
 
 
 def test_resume_without_an_estop_changes_nothing(emulator):
@@ -329,12 +348,11 @@ def test_a_device_that_stops_answering_gets_no_poses_until_it_answers(emulator):
         assert m.wait_until(lambda s: s.streaming, 3.0)
         emulator.drop_acks(10**9)                            # frames arrive, no acks return
         assert m.wait_until(lambda s: not s.streaming, 2.0)
-        assert "stopped answering" in m.state.last_error and m.state.connected
-        with emulator.lock():
-            applied = len(emulator.device.applied)
+        assert "stopped answering" in " ".join(m.state.events) and m.state.connected
+        sent, frames = m.state.poses_sent, m.state.frames_sent
         time.sleep(0.2)
+        assert m.state.poses_sent == sent and m.state.frames_sent > frames  # heartbeats only
         with emulator.lock():
-            assert len(emulator.device.applied) == applied      # heartbeats only
             emulator.device.drop_next_acks = 0
         m.submit(TARGET)
         assert m.wait_until(lambda s: s.streaming and s.arrived, 5.0)
