@@ -85,17 +85,23 @@ def test_serve_on_ipv6_loopback_prints_a_url_that_opens():
         proc.wait(10)
 
 
+def start_serving(*args: str, preexec_fn=None) -> subprocess.Popen:
+    """``serve`` in a process of its own, returned once it says where to browse."""
+    proc = subprocess.Popen([sys.executable, "-m", "playground.cli", "serve", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=preexec_fn)
+    line = "x"
+    while line and "in a browser" not in line:
+        line = proc.stdout.readline()
+    if not line:
+        proc.kill()
+        raise AssertionError(f"serve ended before serving: {proc.communicate()[1]}")
+    return proc
+
+
 def test_sigterm_stops_the_server_like_ctrl_c():
-    proc = subprocess.Popen([sys.executable, "-m", "playground.cli", "serve", "--port", "0",
-                             "--mirror", "emulator"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = start_serving("--port", "0", "--mirror", "emulator")
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if "in a browser" in line or not line:
-                break
-        assert "in a browser" in line
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=20)
     finally:
@@ -108,16 +114,8 @@ def test_nohup_keeps_the_server_running_when_the_terminal_closes():
     def ignore_hup():
         signal.signal(signal.SIGHUP, signal.SIG_IGN)     # what nohup does before exec
 
-    proc = subprocess.Popen([sys.executable, "-m", "playground.cli", "serve", "--port", "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=ignore_hup)
+    proc = start_serving("--port", "0", preexec_fn=ignore_hup)
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline:
-            line = proc.stdout.readline()
-            if "in a browser" in line or not line:
-                break
-        assert "in a browser" in line
         proc.send_signal(signal.SIGHUP)
         time.sleep(1.0)
         assert proc.poll() is None                 # still serving

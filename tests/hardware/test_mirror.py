@@ -54,6 +54,13 @@ class Recorder:
         return times[nth - 1] if len(times) >= nth else math.inf
 
 
+def assert_within_accel_limit(rec: Recorder, m: Mirror) -> None:
+    """No joint's step changed by more than the filter's limit between two sent poses."""
+    q = np.array([f.q_rad for f in rec.poses()])
+    step_change = np.abs(np.diff(q, n=2, axis=0))
+    assert step_change.max() <= m.safety.max_step_change_rad * (1 + 1e-9)
+
+
 def mirror(port, rec: Recorder | None = None, **kw) -> Mirror:
     kw.setdefault("rate_hz", RATE_HZ)
     kw.setdefault("ramp_s", 0.1)
@@ -233,10 +240,7 @@ def test_one_corrupted_pose_costs_one_frame_not_the_motion(emulator):
         emulator.garble_poses(1)
         assert m.wait_until(lambda s: dict(s.nack_reasons).get("checksum") == 1, 2.0)
         assert m.wait_until(lambda s: s.arrived, 5.0)
-    # the next pose supersedes the lost one: no hold, no restart from rest
-    q = np.array([f.q_rad for f in rec.poses()])
-    accel = np.abs(np.diff(q, n=2, axis=0)) * RATE_HZ**2
-    assert accel.max() <= m.safety.max_step_change_rad * RATE_HZ**2 * (1 + 1e-9)
+    assert_within_accel_limit(rec, m)     # the next pose supersedes the lost one: no stop
     # on the board, skipping one frame is at most two frames' motion
     assert emulator.device.max_jump_us <= 2 * MAX_JUMP_US
 
@@ -250,9 +254,7 @@ def test_resume_without_an_estop_changes_nothing(emulator):
         m.resume()
         assert m.wait_until(lambda s: s.arrived, 5.0)
         assert not any("resumed" in e for e in m.state.events)
-    q = np.array([f.q_rad for f in rec.poses()])
-    accel = np.abs(np.diff(q, n=2, axis=0)) * RATE_HZ**2    # rad/s² per joint
-    assert accel.max() <= m.safety.max_step_change_rad * RATE_HZ**2 * (1 + 1e-9)
+    assert_within_accel_limit(rec, m)
 
 
 def test_missing_port_is_reported_and_used_once_it_appears(tmp_path):
