@@ -191,18 +191,28 @@ def plot_png(history: list[tuple[float, float, float, float]], width: int = 640,
         a = np.array(history, dtype=float)
         t = a[:, 0]
         top = float(np.max(a[:, 1:])) or 1.0
-        for col, color, name in ((1, (37, 99, 235), "σ1"), (2, (220, 38, 38), "σ2"),
+        # ASCII labels: Pillow's built-in font has no Greek (σ came out as a box)
+        for col, color, name in ((1, (37, 99, 235), "sigma1"), (2, (220, 38, 38), "sigma2"),
                                  (3, (22, 163, 74), "w")):
             xs = pad + (t - t[0]) / max(t[-1] - t[0], 1e-9) * (width - pad - 10)
             ys = (height - pad) - a[:, col] / top * (height - pad - 10)
             d.line(list(zip(xs.tolist(), ys.tolist())), fill=color, width=2)
-            d.text((pad + 10 + 40 * (col - 1), height - pad + 8), name, fill=color)
+            d.text((pad + 10 + 60 * (col - 1), height - pad + 8), name, fill=color)
         d.text((4, 10), f"{top:.3g}", fill=(60, 60, 60))
         d.text((4, height - pad - 10), "0", fill=(60, 60, 60))
         d.text((width - 90, height - pad + 8), f"{t[-1] - t[0]:.1f} s", fill=(60, 60, 60))
     buf = io.BytesIO()
     img.save(buf, format="PNG")
     return buf.getvalue()
+
+
+def save_file(client, name: str, data: bytes) -> None:
+    """Have the browser save ``data`` as ``name`` at once (viser's default only shows a
+    notification with a link to click)."""
+    try:
+        client.send_file_download(name, data, save_immediately=True)
+    except TypeError:         # a viser 1.1.x without the option: the link, then
+        client.send_file_download(name, data)
 
 
 class Extras:
@@ -308,7 +318,7 @@ class Extras:
         @self.png_btn.on_click
         def _(event: viser.GuiEvent) -> None:
             if event.client is not None:
-                event.client.send_file_download("sigma_w.png", plot_png(list(s.plot_history)))
+                save_file(event.client, "sigma_w.png", plot_png(list(s.plot_history)))
 
         @self.replay_rec_btn.on_click
         def _(event: viser.GuiEvent) -> None:
@@ -326,7 +336,7 @@ class Extras:
             self.rec_md.content = "<i>nothing recorded yet</i>"
             return
         try:
-            client.send_file_download(name, encode(rec))
+            save_file(client, name, encode(rec))
         except PlaygroundError as exc:
             self.rec_md.content = f"<i>{exc}</i>"
 

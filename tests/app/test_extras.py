@@ -204,6 +204,25 @@ def test_a_recording_round_trips_to_the_mirror_targets_file(playground, browser)
     assert number(count.split("rec-count'>")[1]) == len(rec)
 
 
+def test_the_save_buttons_have_the_browser_save_the_file_at_once(playground, browser):
+    b = browser()
+    b.wait_readout()
+    b.click("start recording")
+    drag_and_wait(b, (0.20, 0.10, 0.0))
+    drag_and_wait(b, (0.22, 0.12, 0.0))
+    b.click("stop recording")
+    for label, name in [("save recording (CSV)", "recording.csv"),
+                        ("save targets for the mirror (CSV)", "targets.csv"),
+                        ("export σ/w plot (PNG)", "sigma_w.png")]:
+        mark = b.mark()
+        b.click(label)
+        start = b.wait_for(lambda m=mark: [e.msg for e in b.c.log[m:] if e.msg.get("type")
+                                           == "FileTransferStartDownload"], 3.0,
+                           f"{label}: a download")[0]
+        # without save_immediately, viser only shows a notification with a link to click
+        assert start["filename"] == name and start["save_immediately"] is True
+
+
 def test_an_arm_change_stops_the_recording_and_says_so(playground, browser):
     """A recording holds one arm's samples: switching the arm (or opening a lesson on another
     arm) stops it, the panel says why, and solving goes on."""
