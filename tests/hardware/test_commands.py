@@ -39,6 +39,23 @@ def trace_frames(path):
     return out
 
 
+def trace_poses(path):
+    """The pulse widths of every pose frame in a --trace file (planar2: two channels)."""
+    return [parse_host_command(decode_frame(f), channels=2).pulse_us
+            for kind, f in trace_frames(path) if kind == "pose"]
+
+
+def mirror_rows(capsys, tmp_path, rows: str, ramp: str):
+    """``mirror`` planar2 on the emulator at 100 Hz over ``rows``: (rc, out, err, trace)."""
+    targets = tmp_path / "targets.csv"
+    targets.write_text(rows)
+    trace = tmp_path / "trace.txt"
+    rc, out, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
+                       "--targets", str(targets), "--rate", "100", "--ramp", ramp,
+                       "--trace", str(trace))
+    return rc, out, err, trace
+
+
 def test_add_commands_registers_three_subcommands():
     parser = argparse.ArgumentParser()
     add_commands(parser.add_subparsers(dest="command"))
@@ -49,14 +66,11 @@ def test_add_commands_registers_three_subcommands():
 
 
 def test_mirror_end_to_end_skips_nan_and_unreachable_rows(capsys, tmp_path):
-    targets = tmp_path / "targets.csv"
     # row 1 reachable, row 2 NaN, row 3 unreachable (0.5 m below the base; the closest pose
     # would swing theta1 to −90°), rows 4, 5 reachable, row 6 the wrong column count
-    targets.write_text("x,y\n0.25,0.15\nnan,0.1\n0.0,-0.5\n0.22,0.18\n0.20,0.20\n0.2\n")
-    trace = tmp_path / "trace.txt"
-    rc, out, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
-                       "--targets", str(targets), "--rate", "100", "--ramp", "0.2",
-                       "--trace", str(trace))
+    rc, out, err, trace = mirror_rows(
+        capsys, tmp_path, "x,y\n0.25,0.15\nnan,0.1\n0.0,-0.5\n0.22,0.18\n0.20,0.20\n0.2\n",
+        ramp="0.2")
     assert rc == 1                                          # rows were skipped
     assert "row 2 (line 3): not a number: 'nan'" in err
     assert "row 3 (line 4): unreachable" in err and "beyond the 350.0 mm reach" in err
@@ -66,8 +80,7 @@ def test_mirror_end_to_end_skips_nan_and_unreachable_rows(capsys, tmp_path):
     assert "arrived at" in out and "nacks 0" in out
 
     frames = trace_frames(trace)
-    poses = [parse_host_command(decode_frame(f), channels=2).pulse_us
-             for kind, f in frames if kind == "pose"]
+    poses = trace_poses(trace)
     assert poses[0] == CAL.pulses_us(CAL.home_rad)          # ramped in from home
     # every reachable row has theta1 in (0°, 90°), so theta1's pulse stays above 1500 µs;
     # the unreachable row's closest pose (theta1 ≈ −90°, ≈ 500 µs) never went out
@@ -96,17 +109,11 @@ def test_mirror_skips_a_row_the_servos_cannot_reach(capsys, tmp_path):
     # Sending it clamped would put the tool 31 mm off; it must be skipped instead.
     assert math.degrees(math.acos((0.2**2 + 0.1**2 - 0.2**2 - 0.15**2) / (2 * 0.2 * 0.15))) \
         > math.degrees(CAL.upper_rad[1])
-    targets = tmp_path / "t.csv"
-    targets.write_text("0.2,0.1\n0.25,0.15\n")
-    trace = tmp_path / "trace.txt"
-    rc, out, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
-                       "--targets", str(targets), "--rate", "100", "--ramp", "0.1",
-                       "--trace", str(trace))
+    rc, out, err, trace = mirror_rows(capsys, tmp_path, "0.2,0.1\n0.25,0.15\n", ramp="0.1")
     assert rc == 1
     assert "row 1 (line 1)" in err and "the servos' range: theta1 -90.0…90.0°" in err
     assert "2 rows, 1 sent, 1 skipped (rows 1)" in out and "clamped poses 0" in out
-    poses = [parse_host_command(decode_frame(f), channels=2).pulse_us
-             for kind, f in trace_frames(trace) if kind == "pose"]
+    poses = trace_poses(trace)
     assert max(p[1] for p in poses) < CAL.pulses_us(CAL.upper_rad)[1]   # never at the edge
 
 
