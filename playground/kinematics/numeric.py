@@ -27,7 +27,9 @@ when the error has stopped improving, or when it is held at a joint limit (the j
 free to move predict no real progress); its :class:`IKResult` always says which.
 
 A single solve runs in plain Python floats (the scalar kernel, a closed-form step for two
-rows, LAPACK's SVD otherwise): numpy's per-call cost would dominate such small matrices. The
+rows, a direct solve of ``(JJᵀ + λ²I) y = e`` for three or six rows where λ is known and the
+system well conditioned, LAPACK's SVD otherwise): numpy's per-call cost would dominate such
+small matrices. The
 batched loop takes the same steps with numpy; tests hold the two to the same iterates.
 """
 
@@ -464,15 +466,119 @@ def _lam2_one(opts: SolverOptions, s_min: float, e_weak: float) -> float:
     return opts.lam_max**2 * (1.0 - ratio * ratio) * fade
 
 
-def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions):
+_GRAM_COND_MAX = 1e8
+"""The direct solve of :func:`_gram_step` is used while ``cond(JJᵀ + λ²I)`` is at most this
+(``cond(J) ≤ 10⁴`` undamped): the step then errs by at most ~10⁸ ε ≈ 2·10⁻⁸ of itself, far
+below what a Newton iteration notices. Worse-conditioned steps take the SVD."""
+
+
+def _gram_step(rows: list, e: list, lam2: float | None, opts: SolverOptions):
+    """``(Δq, λ²)`` by a direct solve, ``Δq = Jᵀy`` with ``(JJᵀ + λ²I) y = e``; or None.
+
+    The same step as the SVD's (round-off apart) wherever it is used, at a third of the cost.
+    It needs no singular vectors, so it is used only where λ is known without them:
+
+    * ``lam2`` given, or the ``pinv`` (λ = 0) and ``dls`` (fixed λ) laws;
+    * ``adaptive`` where the law gives λ = 0 for certain. With ``A = JJᵀ``,
+      ``σ_min² = λ_min(A) ≥ 1/‖A⁻¹‖_F =: σ_lb²`` (``σ_min ≥ 1/‖J⁻¹‖_F`` for a square J), so
+      λ = 0 when ``σ_lb ≥ σ0`` or the undamped step is at most Δq_ref (see
+      :func:`_surely_undamped`).
+
+    None (take the SVD) for fewer joints than rows, or when a bound on ``cond(A)``
+    (``trace(A)·‖A⁻¹‖_F``) exceeds :data:`_GRAM_COND_MAX`: near a singularity, where the SVD's
+    rank rule must decide what is round-off. Three rows solve by cofactors in floats; six by
+    LAPACK, inverting J itself when it is square and λ = 0.
+    """
+    m, n = len(rows), len(rows[0])
+    if n < m or m not in (3, 6):
+        return None
+    adaptive = False
+    if lam2 is None:
+        if opts.solver == "dls":
+            lam2 = opts.lam * opts.lam
+        else:
+            lam2, adaptive = 0.0, opts.solver == "adaptive" and opts.lam_max > 0
+    if adaptive and m == 6:
+        # Measured on arm6's cold solves: half the iterations are damped (σ_min < σ0 with a
+        # weak step above Δq_ref) and would pay for this attempt and then the SVD; the gain
+        # on the other half only makes up for that.
+        return None
+    if m == 3:
+        r0, r1, r2 = rows
+        a00 = math.fsum(map(mul, r0, r0)) + lam2
+        a11 = math.fsum(map(mul, r1, r1)) + lam2
+        a22 = math.fsum(map(mul, r2, r2)) + lam2
+        a01, a02, a12 = (math.fsum(map(mul, r0, r1)), math.fsum(map(mul, r0, r2)),
+                         math.fsum(map(mul, r1, r2)))
+        c00, c11, c22 = a11 * a22 - a12 * a12, a00 * a22 - a02 * a02, a00 * a11 - a01 * a01
+        c01, c02, c12 = a02 * a12 - a01 * a22, a01 * a12 - a02 * a11, a01 * a02 - a00 * a12
+        det = a00 * c00 + a01 * c01 + a02 * c02
+        if not det > 0.0:
+            return None
+        inv_fro = math.sqrt(c00 * c00 + c11 * c11 + c22 * c22
+                            + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12)) / det
+        if not (a00 + a11 + a22) * inv_fro <= _GRAM_COND_MAX:   # (also catches a NaN)
+            return None
+        e0, e1, e2 = e
+        y0, y1, y2 = ((c00 * e0 + c01 * e1 + c02 * e2) / det,
+                      (c01 * e0 + c11 * e1 + c12 * e2) / det,
+                      (c02 * e0 + c12 * e1 + c22 * e2) / det)
+        step = [a * y0 + b * y1 + c * y2 for a, b, c in zip(r0, r1, r2)]
+        if adaptive and not _surely_undamped(opts, 1.0 / math.sqrt(inv_fro), step):
+            return None
+        return step, lam2
+    J = np.array(rows)
+    flat = J.ravel()
+    j_fro2 = float(flat @ flat)
+    square = lam2 == 0.0 and n == m   # then Jᵀ(JJᵀ)⁻¹ = J⁻¹: invert J itself, cond(J)²
+    M = J if square else J @ J.T
+    if not square:
+        M.flat[:: m + 1] += lam2
+    try:
+        inv = np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        return None
+    flat = inv.ravel()
+    inv_fro = math.sqrt(float(flat @ flat))
+    # cond(A) ≤ ‖A‖_F‖A⁻¹‖_F, with ‖A‖_F ≤ trace(A) = ‖J‖_F² + mλ² for A = JJᵀ + λ²I.
+    cond = j_fro2 * inv_fro * inv_fro if square else (j_fro2 + m * lam2) * inv_fro
+    if not cond <= _GRAM_COND_MAX:
+        return None
+    y = inv @ np.array(e)
+    step = (y if square else y @ J).tolist()
+    if adaptive and not _surely_undamped(
+            opts, 1.0 / inv_fro if square else 1.0 / math.sqrt(inv_fro), step):
+        return None
+    return step, lam2
+
+
+def _surely_undamped(opts: SolverOptions, sigma_lb: float, step: list) -> bool:
+    """True where the adaptive law surely gives λ = 0, from a lower bound ``σ_lb ≤ σ_min``
+    and the undamped step ``J⁺e``: either ``σ_lb ≥ σ0``, or ``‖J⁺e‖ ≤ Δq_ref``. The latter
+    bounds the weak step, ``|u_minᵀe| / σ_min ≤ ‖J⁺e‖`` (it is one of J⁺e's components in
+    the basis V), so the fade factor is 0."""
+    if sigma_lb >= opts.sigma0:
+        return True
+    return math.fsum([v * v for v in step]) <= opts.dq_ref_rad * opts.dq_ref_rad
+
+
+def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions, need_sigma: bool = True):
     """``(Δq, σ_min, λ²)`` for one target: ``Δq = V diag(σ/(σ² + λ²)) Uᵀ e``, in floats.
 
     ``rows`` is J as a list of rows. Two rows (planar arms, two or more joints) take the
     closed form of :func:`two_row_svd`, ``Δq = Jᵀ U diag(1/(σ² + λ²)) Uᵀ e``; other shapes
     take LAPACK's SVD. Round-off σ (``≤ max(m, n) · ε · σ1``) count as zero.
     ``lam2`` None applies the solver's damping law, which needs ``σ_min`` and ``u_min``.
+    Three or six rows first try the direct solve of :func:`_gram_step`; σ_min is then None
+    unless ``need_sigma`` (it costs an SVD of its own, for a recorded history).
     """
     m, n = len(rows), len(rows[0])
+    if m != 2:
+        fast = _gram_step(rows, e, lam2, opts)
+        if fast is not None:
+            s_min = (float(np.linalg.svd(np.array(rows), compute_uv=False)[-1])
+                     if need_sigma else None)
+            return fast[0], s_min, fast[1]
     if m == 2 and n >= 2:   # (one joint has one σ, as LAPACK reports it)
         r0, r1 = rows
         s1, s2, ct, st = two_row_svd(r0, r1)
@@ -498,12 +604,14 @@ def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions):
     return (np.array(w) @ vt).tolist(), s_min, lam2
 
 
-def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objective):
+def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objective,
+              need_sigma: bool = True):
     """:func:`_step_batch` for one target, in floats (the interactive path).
 
     Returns ``(Δq, λ, σ_min, pinned)`` with Δq a list; ``pinned`` as in :func:`_step_batch`.
+    σ_min may be None unless ``need_sigma`` (see :func:`_damped_one`).
     """
-    step, s_min, lam2 = _damped_one(rows, e, None, opts)
+    step, s_min, lam2 = _damped_one(rows, e, None, opts, need_sigma)
     n = len(q)
     if objective is not None and n > len(rows):
         J = np.array(rows)
@@ -517,7 +625,7 @@ def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objec
     if any(blocked):
         # Take the blocked joints out of J and let the others make up for them.
         sub = [[0.0 if b else v for v, b in zip(row, blocked)] for row in rows]
-        step = _damped_one(sub, e, lam2, opts)[0]
+        step = _damped_one(sub, e, lam2, opts, need_sigma=False)[0]
         step = [0.0 if b else v for v, b in zip(step, blocked)]
         res = [ei - math.fsum(map(mul, row, step)) for ei, row in zip(e, rows)]
         pinned = math.fsum([v * v for v in res]) >= _PINNED_RATIO2 * math.fsum([v * v for v in e])
@@ -588,7 +696,7 @@ def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bo
                 hist.append(Iterate(np.array(q), err_p, err_o, 0.0, 0.0, s_min))
             why = "converged" if converged else ("cap" if k == opts.max_iter else "stalled")
             return np.array(q), converged, k, err_p, err_o, hist, why
-        step, lam, s_min, pinned = _step_one(arm, rows, e, q, opts, objective)
+        step, lam, s_min, pinned = _step_one(arm, rows, e, q, opts, objective, record)
         if pinned:   # the last iterate: no step is taken from it
             if record:
                 hist.append(Iterate(np.array(q), err_p, err_o, 0.0, 0.0, s_min))

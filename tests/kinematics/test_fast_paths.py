@@ -172,18 +172,23 @@ def damped_cases():
     return cases
 
 
+@pytest.mark.parametrize("need_sigma", [True, False])
 @pytest.mark.parametrize("lam", [0.0, 1e-160, 1e-9, 0.01])
 @pytest.mark.parametrize("case", range(len(damped_cases())))
-def test_damped_one_equals_the_reference_step(case, lam):
+def test_damped_one_equals_the_reference_step(case, lam, need_sigma):
     from playground.kinematics.numeric import SolverOptions, _damped_one, damped_step
 
     J = damped_cases()[case]
     e = np.random.default_rng(case).normal(0.0, 0.01, J.shape[0])
-    step, s_min, lam2 = _damped_one(J.tolist(), e.tolist(), lam * lam, SolverOptions())
+    step, s_min, lam2 = _damped_one(J.tolist(), e.tolist(), lam * lam, SolverOptions(),
+                                    need_sigma)
     want = damped_step(J, e, lam)
     s = np.linalg.svd(J, compute_uv=False)
     assert lam2 == lam * lam
     assert np.all(np.isfinite(step)) and np.all(np.isfinite(want))
+    if s_min is None:   # the direct solve, which skips σ_min unless asked for it
+        assert not need_sigma and J.shape[0] in (3, 6)
+        s_min = s[-1]
     # σ_min: the closed form (2 rows) and LAPACK each err by a few ε·σ1 (Weyl's bound).
     assert abs(s_min - s[-1]) <= 8 * np.finfo(float).eps * s[0]
     cut = max(J.shape) * np.finfo(float).eps * s[0]
@@ -203,6 +208,54 @@ def test_damped_one_equals_the_reference_step(case, lam):
     cond = (kept[0] ** 2 + lam * lam) / a_min
     tol = 64 * np.finfo(float).eps * cond * s[0] * np.linalg.norm(e) / a_min
     np.testing.assert_allclose(step, want, atol=tol, rtol=0)
+
+
+def test_direct_solve_is_used_only_where_the_adaptive_law_gives_no_damping():
+    """The direct solve knows no singular vectors, so for ``adaptive`` it may only take
+    steps where the law's λ is 0. Large and small errors on every case: where it answers,
+    the exact law (from the SVD) must give λ = 0 and the step must be J⁺e."""
+    from playground.kinematics.numeric import (
+        SolverOptions,
+        _gram_step,
+        _lam2_one,
+        damped_step,
+    )
+
+    opts = SolverOptions(solver="adaptive")
+    answered = declined = 0
+    for case, J in enumerate(damped_cases()):
+        m, n = J.shape
+        u, s, _ = np.linalg.svd(J, full_matrices=False)
+        for scale in (1e-6, 1e-3, 0.05, 1.0):
+            e = np.random.default_rng(case).normal(0.0, scale, m)
+            got = _gram_step(J.tolist(), e.tolist(), None, opts)
+            if got is None:
+                declined += 1
+                continue
+            answered += 1
+            assert m in (3, 6) and n >= m and not (m == 6 and n == 6)   # see _gram_step
+            assert got[1] == 0.0
+            assert _lam2_one(opts, float(s[-1]), abs(float(u[:, -1] @ e))) == 0.0
+            want = damped_step(J, e, 0.0)
+            # cond(JJᵀ) ≤ 10⁸ where it answers: the step errs by a few ε·cond of itself.
+            tol = 64 * np.finfo(float).eps * (s[0] / s[-1]) ** 2 * np.linalg.norm(want)
+            np.testing.assert_allclose(got[0], want, atol=tol, rtol=0)
+    assert answered and declined   # both outcomes were exercised
+
+
+@pytest.mark.parametrize("solver", ["pinv", "dls"])
+def test_direct_solve_leaves_near_singular_steps_to_the_svd(solver):
+    """Undamped, a Jacobian with cond > 10⁴ takes the SVD, whose rank rule decides what is
+    round-off; damped (λ = 0.01), (JJᵀ + λ²I) stays well conditioned and the direct solve
+    answers."""
+    from playground.kinematics.numeric import SolverOptions, _gram_step
+
+    rng = np.random.default_rng(3)
+    u, _, vt = np.linalg.svd(rng.normal(size=(3, 3)))
+    for s_min, undamped_answers in ((1e-2, True), (1e-6, False), (0.0, False)):
+        J = (u * [0.3, 0.1, s_min]) @ vt
+        got = _gram_step(J.tolist(), [0.01, 0.0, -0.01], None, SolverOptions(solver=solver))
+        assert (got is not None) == (undamped_answers or solver == "dls")
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
