@@ -467,89 +467,128 @@ def _lam2_one(opts: SolverOptions, s_min: float, e_weak: float) -> float:
 
 
 _GRAM_COND_MAX = 1e8
-"""The direct solve of :func:`_gram_step` is used while ``cond(JJᵀ + λ²I)`` is at most this
-(``cond(J) ≤ 10⁴`` undamped): the step then errs by at most ~10⁸ ε ≈ 2·10⁻⁸ of itself, far
-below what a Newton iteration notices. Worse-conditioned steps take the SVD."""
+"""The direct solve of :func:`_gram_step` is used while ``cond(JJᵀ + λ²I)`` (or
+``cond(JᵀJ + λ²I)``) is at most this, ``cond(J) ≤ 10⁴`` undamped: the step then errs by at
+most ~10⁸ ε ≈ 2·10⁻⁸ of itself, far below what a Newton iteration notices. Worse-conditioned
+steps take the SVD."""
 
 
 def _gram_step(rows: list, e: list, lam2: float | None, opts: SolverOptions):
-    """``(Δq, λ²)`` by a direct solve, ``Δq = Jᵀy`` with ``(JJᵀ + λ²I) y = e``; or None.
+    """``(Δq, λ²)`` by a direct solve of the normal equations; or None (take the SVD).
 
-    The same step as the SVD's (round-off apart) wherever it is used, at a third of the cost.
-    It needs no singular vectors, so it is used only where λ is known without them:
+    ``Δq = Jᵀy`` with ``(JJᵀ + λ²I) y = e`` for at least as many joints as rows, and
+    ``(JᵀJ + λ²I) Δq = Jᵀe`` (the same step) for fewer, e.g. once blocked joints are taken
+    out. That is the SVD's step, round-off apart, at a fraction of its cost. It needs no
+    singular vectors, so it is used only where λ is known without them:
 
     * ``lam2`` given, or the ``pinv`` (λ = 0) and ``dls`` (fixed λ) laws;
-    * ``adaptive`` where the law gives λ = 0 for certain. With ``A = JJᵀ``,
+    * ``adaptive`` where the law gives λ = 0 for certain. With ``A`` the k×k Gram matrix,
       ``σ_min² = λ_min(A) ≥ 1/‖A⁻¹‖_F =: σ_lb²`` (``σ_min ≥ 1/‖J⁻¹‖_F`` for a square J), so
       λ = 0 when ``σ_lb ≥ σ0`` or the undamped step is at most Δq_ref (see
       :func:`_surely_undamped`).
 
-    None (take the SVD) for fewer joints than rows, or when a bound on ``cond(A)``
-    (``trace(A)·‖A⁻¹‖_F``) exceeds :data:`_GRAM_COND_MAX`: near a singularity, where the SVD's
-    rank rule must decide what is round-off. Three rows solve by cofactors in floats; six by
-    LAPACK, inverting J itself when it is square and λ = 0.
+    None when a bound on ``cond(A + λ²I)`` (its trace times ``‖(A + λ²I)⁻¹‖_F``) exceeds
+    :data:`_GRAM_COND_MAX`: near a singularity, where the SVD's rank rule must decide what is
+    round-off. Up to three rows or joints solve in floats; larger ones by LAPACK, inverting J
+    itself when it is square and λ = 0.
     """
     m, n = len(rows), len(rows[0])
-    if n < m or m not in (3, 6):
-        return None
     adaptive = False
     if lam2 is None:
         if opts.solver == "dls":
             lam2 = opts.lam * opts.lam
         else:
             lam2, adaptive = 0.0, opts.solver == "adaptive" and opts.lam_max > 0
-    if adaptive and m == 6:
-        # Measured on arm6's cold solves: half the iterations are damped (σ_min < σ0 with a
-        # weak step above Δq_ref) and would pay for this attempt and then the SVD; the gain
-        # on the other half only makes up for that.
+    wide = n >= m
+    k = m if wide else n
+    if k > 3:
+        # Adaptive keeps the SVD here: on arm6's cold solves half the iterations are damped
+        # (σ_min < σ0 and a weak step above Δq_ref) and would pay for this attempt and then
+        # the SVD; the gain on the other half only made up for that.
+        return None if adaptive else _gram_step_lapack(rows, e, lam2, wide)
+    vecs = rows if wide else list(zip(*rows))
+    if k == 3:   # the common case (desk3, arm6's position task), written out
+        v0, v1, v2 = vecs
+        A = ((math.fsum(map(mul, v0, v0)),),
+             (math.fsum(map(mul, v1, v0)), math.fsum(map(mul, v1, v1))),
+             (math.fsum(map(mul, v2, v0)), math.fsum(map(mul, v2, v1)),
+              math.fsum(map(mul, v2, v2))))
+    else:
+        A = [[math.fsum(map(mul, a, b)) for b in vecs[: i + 1]] for i, a in enumerate(vecs)]
+    inv, inv_fro = _spd_inverse(A, lam2)
+    if inv is None or not (math.fsum(A[i][i] for i in range(k)) + k * lam2) * inv_fro \
+            <= _GRAM_COND_MAX:   # (also catches a NaN)
         return None
-    if m == 3:
-        r0, r1, r2 = rows
-        a00 = math.fsum(map(mul, r0, r0)) + lam2
-        a11 = math.fsum(map(mul, r1, r1)) + lam2
-        a22 = math.fsum(map(mul, r2, r2)) + lam2
-        a01, a02, a12 = (math.fsum(map(mul, r0, r1)), math.fsum(map(mul, r0, r2)),
-                         math.fsum(map(mul, r1, r2)))
-        c00, c11, c22 = a11 * a22 - a12 * a12, a00 * a22 - a02 * a02, a00 * a11 - a01 * a01
-        c01, c02, c12 = a02 * a12 - a01 * a22, a01 * a12 - a02 * a11, a01 * a02 - a00 * a12
-        det = a00 * c00 + a01 * c01 + a02 * c02
-        if not det > 0.0:
-            return None
-        inv_fro = math.sqrt(c00 * c00 + c11 * c11 + c22 * c22
-                            + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12)) / det
-        if not (a00 + a11 + a22) * inv_fro <= _GRAM_COND_MAX:   # (also catches a NaN)
-            return None
+    if wide and k == 3:
+        (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
         e0, e1, e2 = e
-        y0, y1, y2 = ((c00 * e0 + c01 * e1 + c02 * e2) / det,
-                      (c01 * e0 + c11 * e1 + c12 * e2) / det,
-                      (c02 * e0 + c12 * e1 + c22 * e2) / det)
+        y0, y1, y2 = (i00 * e0 + i01 * e1 + i02 * e2, i01 * e0 + i11 * e1 + i12 * e2,
+                      i02 * e0 + i12 * e1 + i22 * e2)
+        r0, r1, r2 = rows
         step = [a * y0 + b * y1 + c * y2 for a, b, c in zip(r0, r1, r2)]
-        if adaptive and not _surely_undamped(opts, 1.0 / math.sqrt(inv_fro), step):
-            return None
-        return step, lam2
+    elif wide:
+        y = [math.fsum(map(mul, r, e)) for r in inv]
+        step = [math.fsum(map(mul, y, col)) for col in zip(*rows)]
+    else:
+        g = [math.fsum(map(mul, c, e)) for c in vecs]
+        step = [math.fsum(map(mul, r, g)) for r in inv]
+    if adaptive and not _surely_undamped(opts, 1.0 / math.sqrt(inv_fro), step):
+        return None
+    return step, lam2
+
+
+def _spd_inverse(A: list, lam2: float):
+    """``((A + λ²I)⁻¹, its Frobenius norm)`` for a symmetric positive semi-definite A of
+    order 1, 2 or 3, given by the rows of its lower triangle (cofactors over the
+    determinant); ``(None, nan)`` where it is not invertible."""
+    k = len(A)
+    if k == 1:
+        a = A[0][0] + lam2
+        return ([[1.0 / a]], 1.0 / a) if a > 0.0 else (None, math.nan)
+    if k == 2:
+        a, b, d = A[0][0] + lam2, A[1][0], A[1][1] + lam2
+        det = a * d - b * b
+        if not det > 0.0:
+            return None, math.nan
+        inv = [[d / det, -b / det], [-b / det, a / det]]
+        return inv, math.sqrt(a * a + d * d + 2.0 * b * b) / det
+    (a00,), (a01, a11), (a02, a12, a22) = A
+    a00, a11, a22 = a00 + lam2, a11 + lam2, a22 + lam2
+    c00, c11, c22 = a11 * a22 - a12 * a12, a00 * a22 - a02 * a02, a00 * a11 - a01 * a01
+    c01, c02, c12 = a02 * a12 - a01 * a22, a01 * a12 - a02 * a11, a01 * a02 - a00 * a12
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if not det > 0.0:
+        return None, math.nan
+    inv = [[c00 / det, c01 / det, c02 / det], [c01 / det, c11 / det, c12 / det],
+           [c02 / det, c12 / det, c22 / det]]
+    return inv, math.sqrt(c00 * c00 + c11 * c11 + c22 * c22
+                          + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12)) / det
+
+
+def _gram_step_lapack(rows: list, e: list, lam2: float, wide: bool):
+    """:func:`_gram_step` for more than three rows and joints (arm6's pose task), in numpy."""
     J = np.array(rows)
+    m, n = J.shape
     flat = J.ravel()
     j_fro2 = float(flat @ flat)
-    square = lam2 == 0.0 and n == m   # then Jᵀ(JJᵀ)⁻¹ = J⁻¹: invert J itself, cond(J)²
-    M = J if square else J @ J.T
+    square = lam2 == 0.0 and n == m   # then Jᵀ(JJᵀ)⁻¹ = J⁻¹: invert J itself
+    M = J if square else (J @ J.T if wide else J.T @ J)
     if not square:
-        M.flat[:: m + 1] += lam2
+        M.flat[:: M.shape[0] + 1] += lam2
     try:
         inv = np.linalg.inv(M)
     except np.linalg.LinAlgError:
         return None
     flat = inv.ravel()
     inv_fro = math.sqrt(float(flat @ flat))
-    # cond(A) ≤ ‖A‖_F‖A⁻¹‖_F, with ‖A‖_F ≤ trace(A) = ‖J‖_F² + mλ² for A = JJᵀ + λ²I.
-    cond = j_fro2 * inv_fro * inv_fro if square else (j_fro2 + m * lam2) * inv_fro
+    # cond(A) ≤ ‖A‖_F‖A⁻¹‖_F, and ‖A‖_F ≤ trace(A) = ‖J‖_F² + kλ² for A = JJᵀ + λ²I (or
+    # JᵀJ + λ²I), which is positive semi-definite. cond(J)² for J itself.
+    cond = j_fro2 * inv_fro * inv_fro if square else (j_fro2 + M.shape[0] * lam2) * inv_fro
     if not cond <= _GRAM_COND_MAX:
         return None
-    y = inv @ np.array(e)
-    step = (y if square else y @ J).tolist()
-    if adaptive and not _surely_undamped(
-            opts, 1.0 / inv_fro if square else 1.0 / math.sqrt(inv_fro), step):
-        return None
-    return step, lam2
+    ev = np.array(e)
+    step = inv @ ev if square else (inv @ ev @ J if wide else inv @ (ev @ J))
+    return step.tolist(), lam2
 
 
 def _surely_undamped(opts: SolverOptions, sigma_lb: float, step: list) -> bool:
@@ -569,11 +608,11 @@ def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions, need_sigm
     closed form of :func:`two_row_svd`, ``Δq = Jᵀ U diag(1/(σ² + λ²)) Uᵀ e``; other shapes
     take LAPACK's SVD. Round-off σ (``≤ max(m, n) · ε · σ1``) count as zero.
     ``lam2`` None applies the solver's damping law, which needs ``σ_min`` and ``u_min``.
-    Three or six rows first try the direct solve of :func:`_gram_step`; σ_min is then None
+    Other shapes first try the direct solve of :func:`_gram_step`; σ_min is then None
     unless ``need_sigma`` (it costs an SVD of its own, for a recorded history).
     """
     m, n = len(rows), len(rows[0])
-    if m != 2:
+    if not (m == 2 and n >= 2):
         fast = _gram_step(rows, e, lam2, opts)
         if fast is not None:
             s_min = (float(np.linalg.svd(np.array(rows), compute_uv=False)[-1])
@@ -624,9 +663,13 @@ def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objec
                                 or (q[i] >= hi[i] - 1e-12 and step[i] > 0)) for i in range(n)]
     if any(blocked):
         # Take the blocked joints out of J and let the others make up for them.
-        sub = [[0.0 if b else v for v, b in zip(row, blocked)] for row in rows]
-        step = _damped_one(sub, e, lam2, opts, need_sigma=False)[0]
-        step = [0.0 if b else v for v, b in zip(step, blocked)]
+        free = [i for i in range(n) if not blocked[i]]
+        step = [0.0] * n
+        if free:
+            sub = _damped_one([[row[i] for i in free] for row in rows], e, lam2, opts,
+                              need_sigma=False)[0]
+            for i, v in zip(free, sub):
+                step[i] = v
         res = [ei - math.fsum(map(mul, row, step)) for ei, row in zip(e, rows)]
         pinned = math.fsum([v * v for v in res]) >= _PINNED_RATIO2 * math.fsum([v * v for v in e])
     else:

@@ -187,7 +187,7 @@ def test_damped_one_equals_the_reference_step(case, lam, need_sigma):
     assert lam2 == lam * lam
     assert np.all(np.isfinite(step)) and np.all(np.isfinite(want))
     if s_min is None:   # the direct solve, which skips σ_min unless asked for it
-        assert not need_sigma and J.shape[0] in (3, 6)
+        assert not need_sigma and not (J.shape[0] == 2 and J.shape[1] >= 2)
         s_min = s[-1]
     # σ_min: the closed form (2 rows) and LAPACK each err by a few ε·σ1 (Weyl's bound).
     assert abs(s_min - s[-1]) <= 8 * np.finfo(float).eps * s[0]
@@ -233,7 +233,7 @@ def test_direct_solve_is_used_only_where_the_adaptive_law_gives_no_damping():
                 declined += 1
                 continue
             answered += 1
-            assert m in (3, 6) and n >= m and not (m == 6 and n == 6)   # see _gram_step
+            assert min(m, n) <= 3   # larger ones keep the SVD for adaptive (see _gram_step)
             assert got[1] == 0.0
             assert _lam2_one(opts, float(s[-1]), abs(float(u[:, -1] @ e))) == 0.0
             want = damped_step(J, e, 0.0)
