@@ -39,7 +39,7 @@ from ..kinematics.numeric import (
     Status,
     self_motion,
 )
-from ..kinematics.redundancy import objective_step
+from ..kinematics.redundancy import objective_climb
 from ..kinematics.rotations import matrix_to_wxyz, wxyz_to_matrix
 from ..kinematics.solve import ANALYTIC_ARMS, solve
 from ..lessons import TEXTBOOK_MAX_ITER, TEXTBOOK_TOL_M, textbook_options
@@ -54,7 +54,7 @@ PLOT_SECONDS = 10.0
 PLOT_PERIOD_S = 0.1
 ELLIPSE_SCALE_M = 0.25      # a 1 m/rad semi-axis of the velocity ellipse is drawn 0.25 m long
 SELF_MOTION_MAX_RAD = 1.5   # the self-motion slider's range
-OBJECTIVE_MIN_GAIN = 1e-4   # a null-space objective steps on while a step improves it this much
+OBJECTIVE_STEPS_PER_TICK = 8   # null-space objective steps per 40 ms frame while it climbs
 DISPLAY_LIMIT_M = 100.0     # targets farther than this are drawn at this distance (same ray)
 DEFAULT_MAX_ITER = 100      # the max-iterations slider's default
 MAX_ITER_LIMIT = 1000       # the most iterations a (websocket) client may ask for
@@ -606,15 +606,11 @@ class Session:
             return
         objective = NullSpaceObjective(s.objective, gain=s.gain,
                                        obstacle_m=s.obstacle_m[: arm.position_dim])
-        q_next, moved = objective_step(arm, self._base.q, objective)
-        h_old = float(objective.value(arm, self._base.q))
-        gain = float(objective.value(arm, q_next)) - h_old
-        # Stop near the optimum: no real motion, or a gain of less than 0.01 % per step (a slow
-        # climb would otherwise creep on for tens of seconds, for every tab that has one; a
-        # min-distance objective is not smooth where the nearest link changes, and would
-        # dither there forever).
-        if moved < 1e-4 or gain <= OBJECTIVE_MIN_GAIN * max(abs(h_old), 1e-3):
-            return
+        # A few steps per frame: near the top each step is small (z = gain · ∇h shrinks with
+        # the gradient), and one per frame took up to 40 s to settle at the default gain.
+        q_next, _ = objective_climb(arm, self._base.q, objective, OBJECTIVE_STEPS_PER_TICK)
+        if np.array_equal(q_next, self._base.q):
+            return   # settled where it is; a climb that settled after moving shows that first
         self._base = replace(self._base, q=q_next)
         timer = threading.Timer(0.04, self.redraw)
         timer.daemon = True

@@ -41,3 +41,38 @@ def objective_step(arm: Arm, q, objective: NullSpaceObjective,
         dq *= max_step_rad / norm
     q_new = hold_tip(arm, _keep_in_limits(arm, q + dq), tip)
     return q_new, min(norm, max_step_rad)
+
+
+OBJECTIVE_REL_TOL = 1e-4
+"""A climb has settled once even a full-length step could gain less than this fraction of
+``|h|`` (to first order): the projected gradient is then what is left at the optimum."""
+
+
+def objective_climb(arm: Arm, q, objective: NullSpaceObjective, steps: int,
+                    max_step_rad: float = 0.02) -> tuple[np.ndarray, bool]:
+    """Up to ``steps`` steps of :func:`objective_step`; returns ``(q, settled)``. A settled
+    climb returns the pose it settled at (the step that found it settled is not taken).
+
+    Settled means at a (constrained) optimum: a full ``max_step_rad`` step along the
+    projected gradient ``g = N ∇h`` would gain ``|g| · max_step_rad ≤ OBJECTIVE_REL_TOL ·
+    max(|h|, 10⁻³)``, or a step no longer improves ``h`` (a kink of the obstacle distance,
+    where the nearest link changes, would otherwise dither). The test is on ``|g|``, not on
+    the gain a step achieved: with a small gain each step gains little long before the top,
+    and a rule on the achieved gain stopped climbs of w that had 2 % left, some before the
+    first step.
+    """
+    q = check_q(arm, q)
+    if objective.gain == 0.0:
+        return q, True
+    h = float(objective.value(arm, q))
+    for _ in range(steps):
+        q_new, moved = objective_step(arm, q, objective, max_step_rad)
+        slope = moved / abs(objective.gain)   # |g| at q: exact below the cap, a bound at it
+        if moved < max_step_rad and slope * max_step_rad <= OBJECTIVE_REL_TOL * max(abs(h),
+                                                                                     1e-3):
+            return q, True
+        h_new = float(objective.value(arm, q_new))
+        if h_new <= h:
+            return q, True
+        q, h = q_new, h_new
+    return q, False

@@ -835,12 +835,11 @@ def test_one_max_iteration_is_one_newton_step_per_frame(playground, browser):
         assert_q(r, PLANAR2, _planar2_pinv_step(q_prev, target), what=f"target at {deg}°")
 
 
-def test_a_slow_objective_comes_to_rest_where_a_step_gains_too_little(playground, browser):
-    """The reviewer's case: manipulability at the default gain crept on for over 20 s. The
-    flow stops once a step improves the objective by less than OBJECTIVE_MIN_GAIN (relative),
-    and the pose it rests at is better than where it started."""
-    from playground.app.session import OBJECTIVE_MIN_GAIN
-    from playground.kinematics.redundancy import objective_step
+def test_a_slow_objective_climbs_to_its_top_and_comes_to_rest(playground, browser):
+    """Manipulability at the default gain: the flow climbs (several steps a frame) until the
+    projected gradient says it is at the top, then stops; a further climb from the pose it
+    rests at settles at once, and that pose is better than where it started."""
+    from playground.kinematics.redundancy import objective_climb
 
     b = _planar3_tab(browser)
     drag_and_wait(b, (0.25, 0.15, 0.0))
@@ -857,11 +856,11 @@ def test_a_slow_objective_comes_to_rest_where_a_step_gains_too_little(playground
         pytest.fail(f"the objective still steps after 8 s ({b.readout_mark() - m} readouts)")
     q = session.q.copy()
     w_rest = float(h.value(PLANAR3, q))
-    assert w_rest >= float(h.value(PLANAR3, q_start))
+    assert w_rest > float(h.value(PLANAR3, q_start))
     assert_printed(b.readout()["ro-w"], w_rest, what="w at rest")
-    q_next, moved = objective_step(PLANAR3, q, h)
-    gained = float(h.value(PLANAR3, q_next)) - w_rest
-    assert moved < 1e-4 or gained <= OBJECTIVE_MIN_GAIN * w_rest, (moved, gained, w_rest)
+    q_again, settled = objective_climb(PLANAR3, q, h, 1)
+    assert settled
+    np.testing.assert_array_equal(q_again, q)
 
 
 def test_switching_an_objective_on_zeroes_the_self_motion(playground, browser):
