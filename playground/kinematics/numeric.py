@@ -26,11 +26,11 @@ turn a full circle). A solve stops when the error is below tolerance, at the ite
 when the error has stopped improving, or when it is held at a joint limit (the joints still
 free to move predict no real progress); its :class:`IKResult` always says which.
 
-A single solve runs in plain Python floats (the scalar kernel, a closed-form step for two
-rows, a direct solve of ``(JJᵀ + λ²I) y = e`` for three or six rows where λ is known and the
-system well conditioned, LAPACK's SVD otherwise): numpy's per-call cost would dominate such
-small matrices. The
-batched loop takes the same steps with numpy; tests hold the two to the same iterates.
+A single solve runs in plain Python floats: the scalar kernel; a closed-form step for two
+rows; for other shapes a direct solve of the normal equations (``(JJᵀ + λ²I) y = e``) where λ
+is known without singular vectors and the system is well conditioned; LAPACK's SVD
+otherwise. numpy's per-call cost would dominate such small matrices. The batched loop takes
+the same steps with numpy; tests hold the two to the same iterates.
 """
 
 from __future__ import annotations
@@ -605,11 +605,11 @@ def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions, need_sigm
     """``(Δq, σ_min, λ²)`` for one target: ``Δq = V diag(σ/(σ² + λ²)) Uᵀ e``, in floats.
 
     ``rows`` is J as a list of rows. Two rows (planar arms, two or more joints) take the
-    closed form of :func:`two_row_svd`, ``Δq = Jᵀ U diag(1/(σ² + λ²)) Uᵀ e``; other shapes
-    take LAPACK's SVD. Round-off σ (``≤ max(m, n) · ε · σ1``) count as zero.
+    closed form of :func:`two_row_svd`, ``Δq = Jᵀ U diag(1/(σ² + λ²)) Uᵀ e``. Other shapes
+    take the direct solve of :func:`_gram_step` where it applies (σ_min is then None unless
+    ``need_sigma``: it costs an SVD of its own, for a recorded history), and LAPACK's SVD
+    where it does not. Round-off σ (``≤ max(m, n) · ε · σ1``) count as zero.
     ``lam2`` None applies the solver's damping law, which needs ``σ_min`` and ``u_min``.
-    Other shapes first try the direct solve of :func:`_gram_step`; σ_min is then None
-    unless ``need_sigma`` (it costs an SVD of its own, for a recorded history).
     """
     m, n = len(rows), len(rows[0])
     if not (m == 2 and n >= 2):
