@@ -79,10 +79,12 @@ class MirrorHub:
                 if s is holder or tick % 10 == 0:
                     s.request_mirror_refresh()
 
-    def close(self) -> None:
+    def close(self) -> int | None:
+        """Stop the monitor and close the mirror: the seq of the stop frame it sent on the
+        way out, or None if that could not be sent (see Mirror.close)."""
         self._stop.set()
         self._thread.join(timeout=1.0)
-        self.mirror.close()
+        return self.mirror.close()
 
 
 class MirrorPanel:

@@ -170,11 +170,13 @@ class Playground:
         if self.mirror_hub is not None:
             self.mirror_hub.detach(session)
 
-    def stop(self) -> None:
-        if self.mirror_hub is not None:
-            self.mirror_hub.close()  # sends stop to the device first
+    def stop(self) -> int | None:
+        """Stop the mirror (it sends the device a stop first), the worker and the server.
+        With a mirror: the seq of that stop frame, None if it could not be sent."""
+        stop_seq = self.mirror_hub.close() if self.mirror_hub is not None else None
         self.worker.stop()
         self.server.stop()
+        return stop_seq
 
 
 def check_host(host: str, port: int) -> None:
@@ -220,7 +222,7 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
           calibration: str | None = None, mirror_device: str = "firmware") -> int:
     """Run the playground until Ctrl-C (or SIGTERM/SIGHUP, which stop the same way: with a
     mirror, the servos get their stop frame)."""
-    from ..hardware.commands import stop_on_terminate
+    from ..hardware.commands import stop_on_terminate, stop_report
 
     stop_on_terminate()
     # The solver thread and viser's event loop share the GIL. Python hands it over every 5 ms
@@ -244,5 +246,8 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
     except KeyboardInterrupt:
         print("\nik-playground: stopped", file=sys.stderr)
     finally:
-        app.stop()
+        stop_seq = app.stop()
+        if app.mirror_hub is not None:
+            print(f"ik-playground: {stop_report(app.mirror_hub.mirror, stop_seq)}",
+                  file=sys.stderr, flush=True)
     return 0

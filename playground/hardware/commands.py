@@ -157,6 +157,17 @@ def stop_on_terminate() -> None:
             signal.signal(signum, interrupt)
 
 
+def stop_report(mirror, stop_seq: int | None) -> str:
+    """One line for the way out: whether the mirror's closing stop frame was written (its
+    ``stop_seq``, from ``Mirror.close()``) or could not be."""
+    if stop_seq is not None:
+        return f"mirror: stop sent to {mirror.port_url} (seq {stop_seq}), the device holds"
+    holds = ("the Maestro holds its last targets unless its serial timeout is set"
+             if mirror.device == "maestro" else
+             "the device watchdog holds after 500 ms")
+    return f"mirror: the stop could not be sent to {mirror.port_url} (port down); {holds}"
+
+
 def cmd_mirror(args) -> int:
     from .mirror import MAX_RATE_HZ, Mirror
 

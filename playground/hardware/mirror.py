@@ -237,6 +237,7 @@ class Mirror:
         self._mismatch: str | None = None
         self._estop = False
         self._estop_sent = False
+        self._final_stop_seq: int | None = None     # the stop written by close()
         self._seen_echo = False
         self._last_report: dict[str, tuple[float, int]] = {}
         self._events: deque[str] = deque(maxlen=50)
@@ -259,6 +260,7 @@ class Mirror:
         if self._thread is not None:
             return self
         self._stop.clear()
+        self._final_stop_seq = None
         if self.port_url == EMULATOR_URL and self.emulator is None:
             from .emulator import EmulatorConfig, PtyEmulator
 
@@ -272,9 +274,14 @@ class Mirror:
         self._thread.start()
         return self
 
-    def close(self, timeout_s: float = 1.0) -> None:
+    def close(self, timeout_s: float = 1.0) -> int | None:
         """Send a stop (the device holds, or releases per its setting), end the thread, close
-        the port (and the emulator, if ours)."""
+        the port (and the emulator, if ours).
+
+        Returns the seq of that stop once it was written, or None if it could not be (the
+        port was down, or the thread did not finish within ``timeout_s``); closing again
+        returns the same.
+        """
         if self._thread is not None:
             self._stop.set()
             self._wake.set()
@@ -287,6 +294,7 @@ class Mirror:
             if sys.getswitchinterval() == self.switch_interval_s:
                 sys.setswitchinterval(self._saved_switch)
             self._saved_switch = None
+        return self._final_stop_seq
 
     def __enter__(self) -> Mirror:
         return self.start()
@@ -537,6 +545,7 @@ class Mirror:
         self._write("stop", data, seq, now)
         if final:
             self._port.flush()           # let the stop leave before the port closes
+            self._final_stop_seq = seq
             self._event(f"closing: stop sent (seq {seq})")
         elif self._estop:
             with self._lock:

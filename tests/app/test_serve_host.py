@@ -1,9 +1,10 @@
 """`serve` as a process: a host that cannot be served on fails at once with one line naming it
-(viser alone tries 1000 ports in silence and then hangs), IPv6 hosts print a usable URL, and
-SIGTERM stops it the way Ctrl-C does."""
+(viser alone tries 1000 ports in silence and then hangs), IPv6 hosts print a usable URL,
+SIGTERM stops it the way Ctrl-C does, and with a mirror it says whether the stop went out."""
 
 from __future__ import annotations
 
+import re
 import signal
 import subprocess
 import sys
@@ -14,6 +15,7 @@ import urllib.request
 import pytest
 
 from playground.app.server import Playground, browser_url
+from playground.hardware.emulator import EmulatorConfig, PtyEmulator
 from playground.kinematics.errors import InvalidInput
 
 
@@ -108,6 +110,50 @@ def test_sigterm_stops_the_server_like_ctrl_c():
         proc.kill()
     assert proc.returncode == 0, err           # it ran its shutdown (and the mirror's stop)
     assert "ik-playground: stopped" in err
+
+
+def _device_seq(emu: PtyEmulator) -> int | None:
+    with emu.lock():
+        return emu.device.last_seq
+
+
+@pytest.mark.parametrize("how", [signal.SIGINT, signal.SIGTERM], ids=lambda s: s.name)
+def test_serve_says_which_stop_frame_reached_the_board(how):
+    with PtyEmulator(EmulatorConfig(channels=2)) as emu:        # planar2, the default arm
+        proc = start_serving("--port", "0", "--mirror", emu.path)
+        try:
+            deadline = time.monotonic() + 10
+            while _device_seq(emu) is None and time.monotonic() < deadline:
+                time.sleep(0.01)                  # until the board has taken a valid frame
+            assert _device_seq(emu) is not None, "the mirror never reached the board"
+            proc.send_signal(how)
+            _, err = proc.communicate(timeout=20)
+        finally:
+            proc.kill()
+        assert proc.returncode == 0, err
+        lines = [ln for ln in err.splitlines() if "stop" in ln and "mirror" in ln]
+        assert len(lines) == 1, err
+        found = re.fullmatch(rf"ik-playground: mirror: stop sent to {re.escape(emu.path)} "
+                             rf"\(seq (\d+)\), the device holds", lines[0])
+        assert found, lines[0]
+        deadline = time.monotonic() + 2    # the board reads what the process wrote last
+        while not emu.device.stopped and time.monotonic() < deadline:
+            time.sleep(0.01)
+        with emu.lock():             # the board got that very stop, and nothing after it
+            assert emu.device.stopped and emu.device.last_seq == int(found[1])
+
+
+def test_serve_says_when_the_stop_could_not_be_sent(tmp_path):
+    port = str(tmp_path / "ttyNONE")                    # never there: the mirror keeps retrying
+    proc = start_serving("--port", "0", "--mirror", port)
+    try:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert f"ik-playground: mirror: the stop could not be sent to {port} (port down); the " \
+           f"device watchdog holds after 500 ms\n" in err, err
 
 
 def test_nohup_keeps_the_server_running_when_the_terminal_closes():

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from playground.hardware.calibration import default_calibration, load_calibration
-from playground.hardware.commands import add_commands, main, read_targets
+from playground.hardware.commands import add_commands, main, read_targets, stop_report
+from playground.hardware.mirror import Mirror
 from playground.hardware.protocol import decode_frame, parse_host_command
 from playground.kinematics.arm import get_arm
 from playground.kinematics.errors import InvalidInput
@@ -175,6 +176,17 @@ def test_unusable_files_are_bad_input_not_a_traceback(capsys, tmp_path):
         rc, _, err = run(capsys, *base, "--calibration", str(cal))
         assert rc == 2 and match in err, err
     assert "Traceback" not in err
+
+
+def test_the_stop_report_says_what_holds_the_servos(tmp_path):
+    port = str(tmp_path / "ttyNONE")
+    for device, holds in [("firmware", "the device watchdog holds after 500 ms"),
+                          ("maestro", "the Maestro holds its last targets unless its serial "
+                                      "timeout is set")]:
+        m = Mirror(ARM, port, device=device)
+        assert stop_report(m, None) == (f"mirror: the stop could not be sent to {port} "
+                                        f"(port down); {holds}")
+        assert stop_report(m, 7) == f"mirror: stop sent to {port} (seq 7), the device holds"
 
 
 def test_read_targets(tmp_path):

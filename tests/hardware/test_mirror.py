@@ -93,6 +93,18 @@ def test_streams_ramps_in_and_arrives(emulator):
     assert np.median(periods) == pytest.approx(1 / RATE_HZ, abs=0.002)
 
 
+def test_close_returns_the_seq_of_the_stop_it_sent(emulator, tmp_path):
+    m = mirror(emulator.path).start()
+    assert m.wait_until(lambda s: s.streaming, 3.0), m.state.last_error
+    seq = m.close()
+    assert wait_for(lambda: emulator.device.stopped)
+    assert emulator.device.last_seq == seq     # the board's last valid frame was that stop
+    assert m.close() == seq                    # closing again says the same
+    down = mirror(str(tmp_path / "ttyNONE")).start()
+    assert down.wait_until(lambda s: "does not exist" in (s.last_error or ""), 2.0)
+    assert down.close() is None                # no port: no stop went out
+
+
 def test_only_the_newest_pose_is_sent():
     with PtyEmulator(EmulatorConfig(channels=2)) as emu:
         rec = Recorder()
