@@ -2,8 +2,9 @@
 
 ``add_commands(subparsers)`` registers them on the main ``ik-playground`` parser; each sets
 ``func(args) -> exit status``. Exit status: 0 success, 1 when something failed (a row was
-skipped, the device never answered or the arm did not arrive), 2 for bad input, 130 after
-Ctrl-C (which sends the e-stop first). Messages go to stderr, results to stdout.
+skipped, the device never answered, the board refused a pose as out of its pulse range, or
+the arm did not arrive), 2 for bad input, 130 after Ctrl-C (which sends the e-stop first).
+Messages go to stderr, results to stdout.
 
 Also runnable alone: ``python -m playground.hardware.commands mirror --arm planar2 ...``.
 """
@@ -30,6 +31,7 @@ from .safety import DEFAULT_ACCEL_DEG_S2, DEFAULT_RAMP_S, DEFAULT_SPEED_DEG_S
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+RANGE_HINT = "keep the calibration inside the sketch's MIN_US/MAX_US"   # for a 'range' nack
 
 
 def _say(message: str) -> None:
@@ -246,11 +248,18 @@ def cmd_mirror(args) -> int:
         if trace is not None:
             trace.close()
     st = mirror.state
+    refused = dict(st.nack_reasons).get("range", 0)
     print(_summary(arm, rows, sent, skipped, st, arrived))
-    if not arrived:
+    if st.range_hold:
+        _say(f"the arm is held short of the last target: the board refused a pose as outside "
+             f"its pulse range, which is narrower than the calibration's ({RANGE_HINT})")
+    elif not arrived:
         _say(f"the arm did not arrive within {args.arrive_timeout:g} s "
              f"({st.last_error or 'no acknowledgement of the final pose'})")
-    return 0 if arrived and not skipped else EXIT_FAILED
+    elif refused:
+        _say(f"the board refused {refused} pose(s) as outside its pulse range, so the arm "
+             f"stopped short of some rows' targets ({RANGE_HINT})")
+    return 0 if arrived and not refused and not skipped else EXIT_FAILED
 
 
 def servo_range_arm(arm: Arm, calibration) -> Arm:
@@ -283,7 +292,11 @@ def _summary(arm, rows, sent, skipped, st, arrived) -> str:
     if st.q_sent_rad is not None:
         deg = ", ".join(f"{math.degrees(v):.2f}" for v in st.q_sent_rad)
         us = ", ".join(map(str, st.pulse_us))
-        lines.append(f"{'arrived at' if arrived else 'last sent'} ({deg})° = ({us}) µs")
+        if st.range_hold:
+            lines.append(f"held at ({deg})° = ({us}) µs (the board refused the next pose as "
+                         f"out of its range)")
+        else:
+            lines.append(f"{'arrived at' if arrived else 'last sent'} ({deg})° = ({us}) µs")
     return "\n".join(lines)
 
 

@@ -110,6 +110,8 @@ class MirrorState:
     ramping: bool = False
     settled: bool = False
     arrived: bool = False            # settled, and the device acknowledged that pose
+    range_hold: bool = False         # held short of the target: the board refused a pose as
+                                     # out of its pulse range (cleared by the next target)
     limited_joints: tuple[str, ...] = ()    # limited in the last frame
     limited_by_joint: tuple[tuple[str, int], ...] = ()   # frames each joint was limited in
     clamped_joints: tuple[str, ...] = ()
@@ -248,7 +250,8 @@ class Mirror:
         self._nack_reasons: dict[str, int] = {}
         self._limited_counts: dict[str, int] = {}
         self._s = dict(connected=False, streaming=False, firmware=None, device_channels=None,
-                       ramping=False, settled=False, arrived=False, limited_joints=(),
+                       ramping=False, settled=False, arrived=False, range_hold=False,
+                       limited_joints=(),
                        clamped_joints=(), q_sent_rad=None, pulse_us=None, target_rad=None,
                        last_seq=None, last_acked_seq=None, submit_id_sent=0, last_error=None)
 
@@ -481,7 +484,7 @@ class Mirror:
         self._maestro_ready = False
         with self._lock:
             self._c["connects"] += 1
-            self._s.update(connected=True, streaming=False, last_error=None)
+            self._s.update(connected=True, streaming=False, range_hold=False, last_error=None)
         self._event(f"connected to {self.port_url}" + (
             f" ({url})" if url != self.port_url else ""))
         if isinstance(self.link, MaestroLink):
@@ -581,6 +584,7 @@ class Mirror:
                 # checksum or format nack is one bad frame, which the next pose supersedes.
                 if refused_pose and ev.detail == "range":
                     self._nack_hold = True
+                    s["range_hold"] = True
             elif ev.kind in _EVENT_COUNTERS:
                 c[_EVENT_COUNTERS[ev.kind]] += 1
                 if ev.kind == "missing_ack":
@@ -715,6 +719,8 @@ class Mirror:
             new = force or self._submit_id != self._consumed_id
             target, sid, t_sub = self._target, self._submit_id, self._t_submit
             self._consumed_id = sid
+            if new:                  # heading for a target again: no longer held short
+                self._s["range_hold"] = False
         out = self.filter.step(target if new else None)
         pulses = list(out.pulse_us)
         if isinstance(self.link, FirmwareLink):

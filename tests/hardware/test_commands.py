@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -16,6 +17,7 @@ import pytest
 
 from playground.hardware.calibration import default_calibration, load_calibration
 from playground.hardware.commands import add_commands, main, read_targets, stop_report
+from playground.hardware.emulator import EmulatorConfig, PtyEmulator
 from playground.hardware.mirror import Mirror
 from playground.hardware.protocol import decode_frame, parse_host_command
 from playground.kinematics.arm import get_arm
@@ -23,6 +25,9 @@ from playground.kinematics.errors import InvalidInput
 
 ARM = get_arm("planar2")
 CAL = default_calibration(ARM)
+L1, L2 = 0.20, 0.15
+# the largest pulse change between frames at 100 Hz: 400 °/s · T in µs, plus one of rounding
+MAX_JUMP_US = math.radians(400.0) / 100.0 * CAL.us_per_rad.max() + 1
 
 
 def run(capsys, *argv):
@@ -46,12 +51,12 @@ def trace_poses(path):
             for kind, f in trace_frames(path) if kind == "pose"]
 
 
-def mirror_rows(capsys, tmp_path, rows: str, ramp: str):
-    """``mirror`` planar2 on the emulator at 100 Hz over ``rows``: (rc, out, err, trace)."""
+def mirror_rows(capsys, tmp_path, rows: str, ramp: str, port: str = "emulator"):
+    """``mirror`` planar2 on ``port`` at 100 Hz over ``rows``: (rc, out, err, trace)."""
     targets = tmp_path / "targets.csv"
     targets.write_text(rows)
     trace = tmp_path / "trace.txt"
-    rc, out, err = run(capsys, "mirror", "--arm", "planar2", "--port", "emulator",
+    rc, out, err = run(capsys, "mirror", "--arm", "planar2", "--port", port,
                        "--targets", str(targets), "--rate", "100", "--ramp", ramp,
                        "--trace", str(trace))
     return rc, out, err, trace
@@ -116,6 +121,76 @@ def test_mirror_skips_a_row_the_servos_cannot_reach(capsys, tmp_path):
     assert "2 rows, 1 sent, 1 skipped (rows 1)" in out and "clamped poses 0" in out
     poses = trace_poses(trace)
     assert max(p[1] for p in poses) < CAL.pulses_us(CAL.upper_rad)[1]   # never at the edge
+
+
+def final_pose(out: str, label: str) -> tuple[np.ndarray, tuple[int, ...]]:
+    """The summary's last line, ``<label> (deg, …)° = (µs, …) µs``: (q [rad], pulses)."""
+    deg, us = out.split(f"{label} (")[1].split(" µs")[0].split(")° = (")
+    return (np.radians([float(v) for v in deg.split(",")]),
+            tuple(int(v) for v in us.rstrip(")").split(",")))
+
+
+def tip(q) -> np.ndarray:
+    return np.array([L1 * np.cos(q[0]) + L2 * np.cos(q[0] + q[1]),
+                     L1 * np.sin(q[0]) + L2 * np.sin(q[0] + q[1])])
+
+
+# A board that accepts 800–2500 µs (a sketch with MIN_US raised) under the default 500–2500 µs
+# calibration: theta1 below (800 − 1500) µs / (2000 µs / 180°) = −63° is refused ('range').
+BOARD_MIN_US = 800
+# 0.34 m out at −80°: cos θ2 = (r² − L1² − L2²) / (2 L1 L2), and θ1 = −80° ± atan2(L2 sin θ2,
+# L1 + L2 cos θ2) = −68.1° or −91.8°. The servos stop at −90°, so the solve takes −68.1°
+# (743 µs): inside the calibration, outside the board's range.
+R_OUT, PHI_OUT = 0.34, math.radians(-80.0)
+OUT_OF_BOARD = f"{R_OUT * math.cos(PHI_OUT):.6f},{R_OUT * math.sin(PHI_OUT):.6f}\n"
+
+
+def test_the_out_of_board_row_needs_a_pulse_the_board_refuses():
+    th2 = math.acos((R_OUT**2 - L1**2 - L2**2) / (2 * L1 * L2))
+    alpha = math.atan2(L2 * math.sin(th2), L1 + L2 * math.cos(th2))
+    assert PHI_OUT - alpha < CAL.lower_rad[0]                 # one answer is past the servo
+    assert CAL.pulses_us([PHI_OUT + alpha, th2])[0] < BOARD_MIN_US   # the other, the board
+
+
+def test_mirror_says_held_not_arrived_when_the_board_refuses_the_last_target(capsys,
+                                                                             tmp_path):
+    with PtyEmulator(EmulatorConfig(channels=2, min_us=BOARD_MIN_US)) as emu:
+        rc, out, err, trace = mirror_rows(capsys, tmp_path, "0.25,0.15\n" + OUT_OF_BOARD,
+                                          ramp="0.1", port=emu.path)
+        board_last = emu.device.applied[-1][1]
+    assert rc == 1, err                                      # the last target was not reached
+    assert "arrived at" not in out
+    assert "(the board refused the next pose as out of its range)" in out
+    assert "the arm is held short of the last target" in err and "MIN_US/MAX_US" in err
+    q_held, us_held = final_pose(out, "held at")
+    # theta1 falls steadily toward 743 µs; the first frame below 800 µs was refused, so the
+    # arm holds at the one before: at most one frame's step above the board's minimum
+    assert BOARD_MIN_US <= us_held[0] <= BOARD_MIN_US + MAX_JUMP_US
+    assert board_last == us_held                             # where the board stopped
+    assert min(p[0] for p in trace_poses(trace)) < BOARD_MIN_US    # the refused frame(s)
+    assert np.hypot(*(tip(q_held) - [float(v) for v in OUT_OF_BOARD.split(",")])) > 0.01
+
+
+def test_mirror_fails_when_the_board_refused_a_pose_even_if_the_last_arrived(capsys,
+                                                                            tmp_path):
+    # The middle rows head out of the board's range (each refused at its edge), the last
+    # rows come back inside it: the arm arrives at the end, but not at every row's target.
+    # The last target, 0.33 m out at 20°, is inside the board on either branch:
+    # θ2 = ±acos((r² − L1² − L2²) / (2 L1 L2)) = ±39.3°, θ1 = 20° ± 16.7°.
+    back = (0.33 * math.cos(math.radians(20.0)), 0.33 * math.sin(math.radians(20.0)))
+    th2 = math.acos((0.33**2 - L1**2 - L2**2) / (2 * L1 * L2))
+    alpha = math.atan2(L2 * math.sin(th2), L1 + L2 * math.cos(th2))
+    for q in ([math.radians(20.0) - alpha, th2], [math.radians(20.0) + alpha, -th2]):
+        assert min(CAL.pulses_us(q)) > BOARD_MIN_US
+    rows = "0.25,0.15\n" + OUT_OF_BOARD * 30 + f"{back[0]:.6f},{back[1]:.6f}\n" * 20
+    with PtyEmulator(EmulatorConfig(channels=2, min_us=BOARD_MIN_US)) as emu:
+        rc, out, err, _ = mirror_rows(capsys, tmp_path, rows, ramp="0.1", port=emu.path)
+    assert rc == 1, err
+    q_end, _ = final_pose(out, "arrived at")
+    assert np.hypot(*(tip(q_end) - back)) < 1e-3
+    refused = int(re.search(r"nacks \d+ \(range (\d+)\)", out)[1])
+    assert refused >= 1
+    assert f"the board refused {refused} pose(s) as outside its pulse range" in err
 
 
 def test_mirror_reports_a_missing_port(capsys, tmp_path):

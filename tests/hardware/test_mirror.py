@@ -235,8 +235,10 @@ def test_a_pose_out_of_the_boards_range_holds_at_the_last_accepted_pose():
             time.sleep(0.3)                 # it holds: heading for it again would be refused
             assert dict(m.state.nack_reasons)["range"] == refused
             assert "holds at the last pose the board accepted" in " ".join(m.state.events)
+            assert m.state.range_hold and m.state.arrived  # at rest, short of the target
             sid = m.submit([0.0, 0.6])                     # a new target, in range
             assert m.wait_until(lambda s: s.submit_id_sent >= sid and s.arrived, 5.0)
+            assert not m.state.range_hold
         dev = emu.device
         # every pose the board applied is a limited step from the one before it
         assert dev.max_jump_us <= MAX_JUMP_US
