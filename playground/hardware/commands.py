@@ -281,11 +281,7 @@ def _summary(arm, rows, sent, skipped, st, arrived) -> str:
     lines = [f"mirror {arm.name} on {st.port} ({st.device}, {st.rate_hz:g} Hz): "
              f"{len(rows)} rows, {sent} sent, {len(skipped)} skipped"
              + (f" (rows {', '.join(map(str, skipped))})" if skipped else "")]
-    nacks = ", ".join(f"{k} {v}" for k, v in st.nack_reasons) or "none"
-    lines.append(f"frames {st.frames_sent} ({st.poses_sent} poses), acks {st.acks}, nacks "
-                 f"{st.nacks} ({nacks}), missing acks {st.missing_acks}, corrupt replies "
-                 f"{st.bad_frames}, reconnects {max(0, st.connects - 1)}, device resets "
-                 f"{st.device_resets}")
+    lines.append(_frames_line(st))
     limited = ", ".join(f"{n} {c}" for n, c in st.limited_by_joint) or "none"
     lines.append(f"speed/accel limited frames per joint: {limited}; rejected poses "
                  f"{st.rejected_poses}, clamped poses {st.clamped_poses}")
@@ -298,6 +294,22 @@ def _summary(arm, rows, sent, skipped, st, arrived) -> str:
         else:
             lines.append(f"{'arrived at' if arrived else 'last sent'} ({deg})° = ({us}) µs")
     return "\n".join(lines)
+
+
+def _frames_line(st) -> str:
+    """The frames and how they were answered. The firmware answers every frame, so acks,
+    nacks, missing acks and unanswered add up to the frames; a Maestro answers only its Get
+    Errors queries, so there the counts cover those alone."""
+    frames = f"frames {st.frames_sent} ({st.poses_sent} poses"
+    if st.device == "maestro":
+        answers = (f"{frames}; a Maestro answers only its Get Errors queries): acks "
+                   f"{st.acks}, device errors {st.device_errors}")
+    else:
+        nacks = ", ".join(f"{k} {v}" for k, v in st.nack_reasons) or "none"
+        answers = f"{frames}): acks {st.acks}, nacks {st.nacks} ({nacks})"
+    return (f"{answers}, missing acks {st.missing_acks}, unanswered {st.unanswered}; corrupt "
+            f"replies {st.bad_frames}, unexpected replies {st.unexpected}, reconnects "
+            f"{max(0, st.connects - 1)}, device resets {st.device_resets}")
 
 
 # --- ports, calibrate -------------------------------------------------------------------------

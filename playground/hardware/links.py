@@ -5,6 +5,11 @@ what the bytes coming back mean. No I/O here; the mirror owns the port and the c
 acked or nacked; acks not seen within ``ack_timeout_s`` count as missing. ``MaestroLink``
 speaks Pololu's compact protocol (maestro.py): set-target commands are not answered, so every
 ``query_every`` frames it asks Get Errors and counts each 2-byte answer as the ack.
+
+Every frame that awaits an answer ends as exactly one event: ``ack``, ``nack`` (firmware),
+``device_error`` or ``bad_frame`` with its seq (Maestro), ``missing_ack``, or ``unanswered``
+(from :meth:`abandon`, or a probe the device was not yet expected to answer). An answer that
+names no frame awaiting one is ``late_ack`` or ``unexpected`` instead, never a second count.
 """
 
 from __future__ import annotations
@@ -33,9 +38,10 @@ from .protocol import FrameParser as _FrameParser
 class LinkEvent:
     """Something the device said (or failed to say).
 
-    kind: ``ack``, ``late_ack`` (after it was counted missing), ``nack``, ``ready``,
-    ``watchdog``, ``bad_frame`` (a corrupt reply),
+    kind: ``ack``, ``late_ack`` (an ack or nack after it was counted missing), ``nack``,
+    ``ready``, ``watchdog``, ``bad_frame`` (a corrupt reply),
     ``echo`` (our own frame came back: a loopback), ``unexpected``, ``missing_ack``,
+    ``unanswered`` (no answer, and none counted missing: see the module doc),
     ``device_error`` (Maestro error bits).
     """
 
@@ -116,10 +122,17 @@ class FirmwareLink:
                     self.confirmed = True
                     events.append(LinkEvent("ack", msg.seq, settled=bool(sent[1])))
             elif isinstance(msg, Nack):
-                if msg.seq is not None:
-                    self.pending.pop(msg.seq, None)
                 self.confirmed = True
-                events.append(LinkEvent("nack", msg.seq, msg.reason))
+                sent = None if msg.seq is None else self.pending.pop(msg.seq, None)
+                if sent is not None:
+                    events.append(LinkEvent("nack", msg.seq, msg.reason))
+                elif msg.seq is not None and msg.seq in self.expired:
+                    events.append(LinkEvent("late_ack", msg.seq, msg.reason))
+                else:   # its frame, if ours, is still awaited and ends as missing
+                    which = "without a seq" if msg.seq is None else \
+                        f"for seq {msg.seq}, which is not awaiting an answer"
+                    events.append(LinkEvent("unexpected", msg.seq,
+                                            f"nack ({msg.reason}) {which}"))
             elif isinstance(msg, Ready):
                 self.device_channels, self.firmware = msg.channels, msg.firmware
                 self.confirmed = True
@@ -130,10 +143,25 @@ class FirmwareLink:
 
     def expire(self, now: float) -> list[LinkEvent]:
         late = [s for s, (t, _) in self.pending.items() if now - t > self.ack_timeout_s]
-        events = [LinkEvent("missing_ack", s) for s in late if self.pending[s][1] is not None]
+        events = [LinkEvent("missing_ack" if self.pending[s][1] is not None else "unanswered", s)
+                  for s in late]
         for s in late:
             del self.pending[s]
             self.expired.append(s)
+        return events
+
+    def awaiting(self) -> int:
+        """How many frames await an answer."""
+        return len(self.pending)
+
+    def forget(self, seq: int) -> None:
+        """Frame ``seq`` never went out (its write failed): await nothing for it."""
+        self.pending.pop(seq, None)
+
+    def abandon(self) -> list[LinkEvent]:
+        """The port is closing: every frame still awaiting an answer, as ``unanswered``."""
+        events = [LinkEvent("unanswered", s) for s in self.pending]
+        self.pending.clear()
         return events
 
 
@@ -263,4 +291,19 @@ class MaestroLink:
             _, seq, _ = self.queries.popleft()
             events.append(LinkEvent("missing_ack", seq))
             self.buf.clear()   # replies may have been lost mid-way: resynchronise
+        return events
+
+    def awaiting(self) -> int:
+        """How many Get Errors queries await an answer."""
+        return len(self.queries)
+
+    def forget(self, seq: int) -> None:
+        """The frame ``seq`` never went out (its write failed): drop its query, if it had one."""
+        if self.queries and self.queries[-1][1] == seq:
+            self.queries.pop()
+
+    def abandon(self) -> list[LinkEvent]:
+        """The port is closing: every query still awaiting an answer, as ``unanswered``."""
+        events = [LinkEvent("unanswered", seq) for _, seq, _ in self.queries]
+        self.queries.clear()
         return events

@@ -47,6 +47,7 @@ MAX_RATE_HZ = 100.0
 EMULATOR_URL = "emulator"
 REALTIME_PRIORITY = 10
 SILENCE_S = 0.5          # no answer at all for this long: the device is lost (its own watchdog)
+DRAIN_POLL_S = 0.002     # after the closing stop: how often to read the answers still owed
 
 
 @dataclass(frozen=True)
@@ -72,13 +73,21 @@ class FrameRecord:
 
 # Device events that only bump a MirrorState counter: event kind -> counter name.
 _EVENT_COUNTERS = {"missing_ack": "missing_acks", "late_ack": "late_acks",
-                   "bad_frame": "bad_frames", "echo": "echoes", "unexpected": "unexpected",
-                   "device_error": "device_errors", "watchdog": "watchdog_trips"}
+                   "unanswered": "unanswered", "bad_frame": "bad_frames", "echo": "echoes",
+                   "unexpected": "unexpected", "device_error": "device_errors",
+                   "watchdog": "watchdog_trips"}
+_NOT_ANSWERS = ("missing_ack", "unanswered", "echo")   # events that are no sign of the device
 
 
 @dataclass(frozen=True)
 class MirrorState:
-    """A snapshot for a UI or the CLI. Counters are since the mirror started."""
+    """A snapshot for a UI or the CLI. Counters are since the mirror started.
+
+    With the firmware, every frame sent ends in exactly one of acks, nacks, missing_acks and
+    unanswered, so once the mirror is closed they add up to frames_sent. With a Maestro,
+    only the Get Errors queries among the frames are answered (acks, device_errors, or a
+    bad reply), or counted missing or unanswered.
+    """
 
     port: str
     device: str
@@ -94,8 +103,10 @@ class MirrorState:
     acks: int = 0
     nacks: int = 0
     nack_reasons: tuple[tuple[str, int], ...] = ()
-    missing_acks: int = 0
-    late_acks: int = 0               # acks that came after being counted missing
+    missing_acks: int = 0            # no answer within the ack timeout
+    late_acks: int = 0               # answers that came after being counted missing
+    unanswered: int = 0              # still awaiting an answer when the port closed, or a
+                                     # probe sent while waiting for the device to answer
     bad_frames: int = 0              # replies that failed checksum / format
     unexpected: int = 0
     echoes: int = 0
@@ -244,9 +255,9 @@ class Mirror:
         self._last_report: dict[str, tuple[float, int]] = {}
         self._events: deque[str] = deque(maxlen=50)
         self._c = dict(frames_sent=0, poses_sent=0, acks=0, nacks=0, missing_acks=0, late_acks=0,
-                       bad_frames=0, unexpected=0, echoes=0, device_errors=0, watchdog_trips=0,
-                       device_resets=0, connects=0, disconnects=0, rejected_poses=0,
-                       clamped_poses=0, limited_frames=0)
+                       unanswered=0, bad_frames=0, unexpected=0, echoes=0, device_errors=0,
+                       watchdog_trips=0, device_resets=0, connects=0, disconnects=0,
+                       rejected_poses=0, clamped_poses=0, limited_frames=0)
         self._nack_reasons: dict[str, int] = {}
         self._limited_counts: dict[str, int] = {}
         self._s = dict(connected=False, streaming=False, firmware=None, device_channels=None,
@@ -278,8 +289,9 @@ class Mirror:
         return self
 
     def close(self, timeout_s: float = 1.0) -> int | None:
-        """Send a stop (the device holds, or releases per its setting), end the thread, close
-        the port (and the emulator, if ours).
+        """Send a stop (the device holds, or releases per its setting), read the answers still
+        owed for up to one ack timeout, end the thread, close the port (and the emulator, if
+        ours).
 
         Returns the seq of that stop once it was written, or None if it could not be (the
         port was down, or the thread did not finish within ``timeout_s``); closing again
@@ -438,6 +450,7 @@ class Mirror:
             self._error(f"mirror thread stopped: {type(exc).__name__}: {exc}")
         finally:
             self._close_port()
+            self._abandon_pending()
             with self._cond:
                 self._s["connected"] = self._s["streaming"] = False
                 self._cond.notify_all()
@@ -511,6 +524,7 @@ class Mirror:
 
     def _disconnect(self, reason: str | None) -> None:
         self._close_port()
+        self._abandon_pending()
         with self._lock:
             self._c["disconnects"] += 1
             self._s.update(connected=False, streaming=False)
@@ -519,6 +533,12 @@ class Mirror:
         if reason:
             self._error(reason + f"; retrying in {self._backoff:.1f} s")
         self._backoff = min(self.backoff_s[1], 2 * self._backoff)   # reset once stable
+
+    def _abandon_pending(self) -> None:
+        """The port is gone: the frames still awaiting an answer will never get one here."""
+        now = time.monotonic()
+        for ev in self.link.abandon():
+            self._handle(ev, now)
 
     def _close_port(self) -> None:
         port, self._port = self._port, None
@@ -530,7 +550,11 @@ class Mirror:
 
     def _write(self, kind: str, data: bytes, seq: int, due: float, **extra) -> None:
         t0 = time.perf_counter()
-        self._port.write(data)
+        try:
+            self._port.write(data)
+        except Exception:
+            self.link.forget(seq)        # not sent, so not counted: await no answer for it
+            raise
         t1 = time.perf_counter()
         with self._lock:
             self._c["frames_sent"] += 1
@@ -550,12 +574,21 @@ class Mirror:
             self._port.flush()           # let the stop leave before the port closes
             self._final_stop_seq = seq
             self._event(f"closing: stop sent (seq {seq})")
+            self._drain()
         elif self._estop:
             with self._lock:
                 self._estop_sent = True
             self._event(f"e-stop: stop sent (seq {seq}); holding, no poses until resume")
         with self._cond:
             self._cond.notify_all()
+
+    def _drain(self) -> None:
+        """After the closing stop: read the answers still owed (the stop's own, at least)
+        until none is, for at most one ack timeout, by when any still owed is missing."""
+        deadline = time.monotonic() + self.link.ack_timeout_s + 2 * DRAIN_POLL_S
+        while self.link.awaiting() and time.monotonic() < deadline:
+            time.sleep(DRAIN_POLL_S)
+            self._read_and_handle(time.monotonic())
 
     def _read_and_handle(self, now: float) -> None:
         data = self._port.read(4096)
@@ -565,7 +598,7 @@ class Mirror:
 
     def _handle(self, ev: LinkEvent, now: float) -> None:
         c, s = self._c, self._s
-        if ev.kind not in ("missing_ack", "echo"):
+        if ev.kind not in _NOT_ANSWERS:
             self._last_answer = now
         with self._lock:
             if ev.kind == "ack":

@@ -100,6 +100,24 @@ def test_mirror_end_to_end_skips_nan_and_unreachable_rows(capsys, tmp_path):
     assert frames[-1][0] == "stop"
 
 
+FRAMES_LINE = re.compile(r"frames (\d+) \((\d+) poses\): acks (\d+), nacks (\d+) \([^)]*\), "
+                         r"missing acks (\d+), unanswered (\d+);")
+
+
+def test_mirror_summary_accounts_for_every_frame_sent(capsys, tmp_path):
+    rc, out, err, trace = mirror_rows(capsys, tmp_path, "0.25,0.15\n0.24,0.16\n0.23,0.17\n",
+                                      ramp="0.1")
+    assert rc == 0, err
+    found = FRAMES_LINE.search(out)
+    assert found, out
+    frames, poses, acks, nacks, missing, unanswered = map(int, found.groups())
+    kinds = [k for k, _ in trace_frames(trace)]
+    assert frames == len(kinds) and poses == kinds.count("pose")    # every frame written
+    assert frames == acks + nacks + missing + unanswered              # each answered once
+    assert kinds[-1] == "stop"
+    assert missing == unanswered == 0     # a healthy board answers all, the stop included
+
+
 def test_mirror_all_good_rows_exit_0(capsys, tmp_path):
     targets = tmp_path / "t.csv"
     targets.write_text("0.25,0.15\n0.24,0.16\n# a comment\n\n0.23,0.17\n")

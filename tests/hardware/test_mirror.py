@@ -13,7 +13,9 @@ import pytest
 from playground.hardware.calibration import JointCalibration, default_calibration, make_calibration
 from playground.hardware.emulator import EmulatorConfig, PtyEmulator
 from playground.hardware.errors import CalibrationError
+from playground.hardware.links import FirmwareLink
 from playground.hardware.mirror import Mirror
+from playground.hardware.protocol import FrameParser, encode_nack, encode_ready
 from playground.hardware.transport import open_port
 from playground.kinematics.arm import get_arm
 from playground.kinematics.errors import InvalidInput
@@ -165,6 +167,68 @@ def test_bad_and_missing_acks_are_counted_and_streaming_goes_on(emulator):
         assert "corrupt reply" in "\n".join(m.state.events)
 
 
+def assert_every_frame_counted_once(st, rec: Recorder) -> None:
+    """After close(): each frame written was acked, nacked, missing or left unanswered."""
+    assert st.frames_sent == len(rec.frames)
+    assert st.frames_sent == st.acks + st.nacks + st.missing_acks + st.unanswered
+
+
+def test_every_frame_is_counted_once_through_faults_and_an_unplug(emulator):
+    rec = Recorder()
+    with mirror(emulator.path, rec) as m:
+        assert m.wait_until(lambda s: s.streaming, 3.0)
+        m.submit(TARGET)
+        emulator.drop_acks(3)                 # 3 missing
+        assert m.wait_until(lambda s: s.missing_acks == 3, 3.0)
+        emulator.corrupt_responses(2)         # 2 corrupt replies: 2 more missing
+        assert m.wait_until(lambda s: s.missing_acks == 5, 3.0)
+        emulator.garble_poses(2)              # 2 nacks
+        assert m.wait_until(lambda s: s.nacks == 2, 3.0)
+        emulator.unplug(seconds=0.3)          # frames in flight are never answered
+        assert m.wait_until(lambda s: s.connects == 2 and s.streaming, 5.0)
+        m.submit(-TARGET)
+        assert m.wait_until(lambda s: s.arrived, 5.0)
+    st = m.state
+    assert st.bad_frames == 2 and dict(st.nack_reasons) == {"checksum": 2}
+    assert_every_frame_counted_once(st, rec)
+
+
+class SeqlessNacks:
+    """A board that boots like the emulator but nacks every frame without a seq
+    (``$N,,format``): no answer names the frame it answers."""
+
+    def __init__(self):
+        self.parser = FrameParser()
+
+    def boot(self, now: float) -> list[bytes]:
+        return [encode_ready(2, "seqless-1.0")]
+
+    def tick(self, now: float) -> list[bytes]:
+        return []
+
+    def feed(self, data: bytes, now: float) -> list[bytes]:
+        return [encode_nack(None, "format") for _ in self.parser.feed(data)]
+
+
+def test_a_nack_that_names_no_frame_is_not_counted_as_an_answer():
+    rec = Recorder()
+    with PtyEmulator(device=SeqlessNacks()) as emu:
+        with mirror(emu.path, rec) as m:
+            assert m.wait_until(lambda s: s.missing_acks > 5, 3.0)
+    st = m.state
+    assert st.nacks == 0 and st.acks == 0 and st.unexpected > 5
+    assert "nack (format) without a seq" in "\n".join(st.events)
+    assert_every_frame_counted_once(st, rec)   # each such frame ends as missing, once
+
+
+def test_a_late_nack_is_a_late_answer_not_a_second_count():
+    link = FirmwareLink(2, ack_timeout_s=0.25)
+    _, seq = link.pose([1500, 1500], 0.0, settled=False)
+    assert [(e.kind, e.seq) for e in link.expire(0.3)] == [("missing_ack", seq)]
+    late = link.feed(encode_nack(seq, "range"), 0.4)
+    assert [(e.kind, e.seq, e.detail) for e in late] == [("late_ack", seq, "range")]
+
+
 def test_device_watchdog_trip_is_reported(emulator):
     with mirror(emulator.path) as m:
         assert m.wait_until(lambda s: s.streaming, 3.0)
@@ -304,9 +368,16 @@ def test_loopback_echo_is_recognised():
 
 
 def test_a_silent_port_gets_no_poses():
-    with mirror("loop://", handshake_timeout_s=0.2) as m:   # loop:// only echoes
+    rec = Recorder()
+    with mirror("loop://", rec, handshake_timeout_s=0.2) as m:   # loop:// only echoes
         assert m.wait_until(lambda s: "no $READY or ack" in (s.last_error or ""), 2.0)
         assert m.state.poses_sent == 0 and m.state.frames_sent > 0
+    # every frame but the closing stop was a probe of a device not yet answering: neither
+    # acked nor counted missing, but unanswered; the stop's ack is missing
+    st = m.state
+    assert [f.kind for f in rec.frames][-1] == "stop"
+    assert st.missing_acks == 1 and st.unanswered == st.frames_sent - 1
+    assert_every_frame_counted_once(st, rec)
 
 
 def test_channel_count_mismatch_stops_poses():
@@ -332,6 +403,9 @@ def test_maestro_mirror_reads_positions_sets_limits_and_streams():
             m.submit(TARGET)
             assert m.wait_until(lambda s: s.arrived, 5.0)
             assert m.state.acks > 0 and m.state.device_errors == 0
+        st = m.state     # a Maestro answers only Get Errors (0xA1): each ends counted once
+        queries = sum(f.data.count(0xA1) for f in rec.frames)
+        assert queries == st.acks + st.device_errors + st.missing_acks + st.unanswered
         with emu.lock():
             assert sim.speed[3] == sim.speed[5] == 177           # 400 °/s, see test_maestro
             assert sim.accel[3] == sim.accel[5] == 142
