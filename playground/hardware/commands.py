@@ -161,13 +161,20 @@ def stop_on_terminate() -> None:
 
 def stop_report(mirror, stop_seq: int | None) -> str:
     """One line for the way out: whether the mirror's closing stop frame was written (its
-    ``stop_seq``, from ``Mirror.close()``) or could not be."""
-    if stop_seq is not None:
-        return f"mirror: stop sent to {mirror.port_url} (seq {stop_seq}), the device holds"
+    ``stop_seq``, from ``Mirror.close()``) and acknowledged, or could not be sent. Closing
+    reads the answers owed for one ack timeout, and nothing is sent after the stop, so the
+    stop was acknowledged exactly when the last ack is its own."""
     holds = ("the Maestro holds its last targets unless its serial timeout is set"
              if mirror.device == "maestro" else
              "the device watchdog holds after 500 ms")
-    return f"mirror: the stop could not be sent to {mirror.port_url} (port down); {holds}"
+    if stop_seq is None:
+        return f"mirror: the stop could not be sent to {mirror.port_url} (port down); {holds}"
+    where = f"{mirror.port_url} (seq {stop_seq})"
+    if mirror.state.last_acked_seq == stop_seq:
+        return f"mirror: stop sent to {where} and acknowledged, the device holds"
+    timeout_ms = 1e3 * mirror.link.ack_timeout_s
+    return (f"mirror: stop sent to {where} but not acknowledged within {timeout_ms:.0f} ms; "
+            f"if it was lost, {holds}")
 
 
 def cmd_mirror(args) -> int:

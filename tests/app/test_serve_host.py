@@ -134,7 +134,7 @@ def test_serve_says_which_stop_frame_reached_the_board(how):
         lines = [ln for ln in err.splitlines() if "stop" in ln and "mirror" in ln]
         assert len(lines) == 1, err
         found = re.fullmatch(rf"ik-playground: mirror: stop sent to {re.escape(emu.path)} "
-                             rf"\(seq (\d+)\), the device holds", lines[0])
+                             rf"\(seq (\d+)\) and acknowledged, the device holds", lines[0])
         assert found, lines[0]
         deadline = time.monotonic() + 2    # the board reads what the process wrote last
         while not emu.device.stopped and time.monotonic() < deadline:

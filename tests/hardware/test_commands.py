@@ -279,7 +279,22 @@ def test_the_stop_report_says_what_holds_the_servos(tmp_path):
         m = Mirror(ARM, port, device=device)
         assert stop_report(m, None) == (f"mirror: the stop could not be sent to {port} "
                                         f"(port down); {holds}")
-        assert stop_report(m, 7) == f"mirror: stop sent to {port} (seq 7), the device holds"
+
+
+def test_the_stop_report_says_whether_the_board_acknowledged_the_stop():
+    with PtyEmulator(EmulatorConfig(channels=2)) as emu:
+        m = Mirror(ARM, emu.path).start()
+        assert m.wait_until(lambda s: s.streaming, 3.0), m.state.last_error
+        seq = m.close()
+    assert stop_report(m, seq) == (f"mirror: stop sent to {emu.path} (seq {seq}) and "
+                                   f"acknowledged, the device holds")
+    m = Mirror(ARM, "loop://").start()          # only our own frames come back
+    assert m.wait_until(lambda s: s.frames_sent > 2, 2.0)
+    seq = m.close()
+    assert seq is not None
+    assert stop_report(m, seq) == (f"mirror: stop sent to loop:// (seq {seq}) but not "
+                                   f"acknowledged within 250 ms; if it was lost, the device "
+                                   f"watchdog holds after 500 ms")
 
 
 def test_read_targets(tmp_path):
