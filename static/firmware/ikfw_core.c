@@ -4,7 +4,7 @@
  */
 #include "ikfw_core.h"
 
-enum { P_WAIT = 0, P_BODY, P_HEX1, P_HEX2, P_TAIL, P_SKIP };
+enum { P_WAIT = 0, P_BODY, P_HEX1, P_HEX2, P_TAIL, P_CR, P_SKIP };
 
 #define MAX_FIELDS (2 + IKFW_MAX_CHANNELS)
 #define SEQ_MAX 65535ul
@@ -347,12 +347,16 @@ size_t ikfw_feed(ikfw_t *fw, uint8_t c, uint32_t now_ms, char *out, size_t cap)
         return 0;
 
     case P_TAIL:
-        if (c == '\r') return 0;
+    case P_CR:
+        if (c == '\r' && fw->pstate == P_TAIL) { /* one '\r' before the '\n' (CRLF) */
+            fw->pstate = P_CR;
+            return 0;
+        }
         if (c == '\n') {
             fw->pstate = P_WAIT;
             return complete(fw, now_ms, out, cap);
         }
-        fw->pstate = P_SKIP; /* junk after the checksum */
+        fw->pstate = P_SKIP; /* junk after the checksum (a second '\r' too) */
         return reject(fw, IKFW_FORMAT, out, cap);
     }
     fw->pstate = P_WAIT;

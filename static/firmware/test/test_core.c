@@ -205,12 +205,14 @@ static void test_golden_frames(void)
     CHECK(fw.armed == 1 && fw.last_seq == 5 && fw.last_valid_ms == 10);
     CHECK_STR(feed(&fw, "$H,7*53\n", 20), "$A,7*5A\n");
     CHECK_STR(feed(&fw, "$H,7*53\n", 20), frame("A,7"));
-    /* CRLF line endings are accepted too */
+    /* CRLF line endings are accepted too, but only one '\r' (PROTOCOL.md strips one) */
     CHECK_STR(feed(&fw, "$P,5,1000,2000*4A\r\n", 30), "$A,5*58\n");
+    CHECK_STR(feed(&fw, "$P,5,1000,2000*4A\r\r\n", 31), frame("N,5,format"));
+    CHECK_STR(feed(&fw, "$P,5,1000,2000*4A\rX\n", 32), frame("N,5,format"));
     /* noise between frames is ignored */
     CHECK_STR(feed(&fw, "\n\r\nhello\n$H,7*53\n", 40), "$A,7*5A\n");
     /* the counters agree */
-    CHECK(fw.accepted == 5 && fw.rejected == 0);
+    CHECK(fw.accepted == 5 && fw.rejected == 2);
 }
 
 static void test_bad_checksum(void)
