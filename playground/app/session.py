@@ -194,6 +194,10 @@ class Session:
     def _build_gui(self) -> None:
         gui = self.client.gui
         s = self.settings
+        # Docked, the panel takes its width from the 3D view instead of floating over it, so
+        # the camera's view (centred on the workspace) is not hidden behind it: floating, the
+        # panel covered the hand of the arm in a 1024 px wide window.
+        gui.main_panel.dock_right()
         with gui.add_folder("Arm"):
             self.arm_dd = gui.add_dropdown("arm", tuple(PRESETS), initial_value=s.arm)
             self.reset_btn = gui.add_button("reset")

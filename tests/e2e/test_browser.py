@@ -167,3 +167,54 @@ def test_a_lesson_walked_end_to_end(app, page):
     # Printed to 6 decimals (σ2) from angles printed to 3: σ2 moves ≤ ~0.15 m/rad × 1e-3°.
     assert abs(sigma2 - m.sigma[1]) <= 5e-7 + 0.15 * np.radians(5e-4)
     page.screenshot(path=str(shots / "e2e-lesson-4.png"))
+
+
+def _hand_on_screen(camera, hand_m, canvas: dict) -> tuple[float, float]:
+    """Where a pinhole camera with the browser's pose and vertical field of view draws the
+    point ``hand_m``, in page pixels (OpenCV camera frame: +x right, +y down, +z forward)."""
+    from playground.kinematics.rotations import wxyz_to_matrix
+
+    R = wxyz_to_matrix(np.asarray(camera.wxyz, dtype=float))       # camera → world
+    x, y, z = R.T @ (np.asarray(hand_m, dtype=float) - np.asarray(camera.position))
+    assert z > 0, "the hand is behind the camera"
+    f = 0.5 * canvas["height"] / np.tan(0.5 * camera.fov)
+    return canvas["x"] + 0.5 * canvas["width"] + f * x / z, \
+        canvas["y"] + 0.5 * canvas["height"] + f * y / z
+
+
+@pytest.mark.parametrize("arm_name", ["planar2", "desk3"])
+@pytest.mark.parametrize("size", [(1280, 720), (1024, 768)])
+def test_the_control_panel_leaves_the_arms_hand_in_view(arm_name, size):
+    """At common laptop window sizes the initial view shows the hand: it projects inside
+    the 3D canvas and under none of the HTML (the control panel) floating over it."""
+    from playwright.sync_api import sync_playwright
+
+    arm = get_arm(arm_name)
+    hand = fk_pose(arm, arm.home)[:3, 3]          # the home target, where the hand is
+    app = Playground("127.0.0.1", 0, arm_name)
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True,
+                                        args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+                page.set_default_timeout(30_000)
+                page.goto(f"http://127.0.0.1:{app.port}/")
+                page.wait_for_selector("#ro-status")
+                camera = next(iter(app.sessions.values())).client.camera
+                deadline = time.monotonic() + 10
+                while camera.image_height == 0 and time.monotonic() < deadline:
+                    time.sleep(0.1)                 # the browser has not reported its camera
+                page.wait_for_timeout(1000)         # … nor applied the one the session set
+                canvas = page.locator("canvas").first.bounding_box()
+                u, v = _hand_on_screen(camera, hand, canvas)
+                overlays = _overlay_boxes(page)
+            finally:
+                browser.close()
+    finally:
+        app.stop()
+    assert canvas["x"] <= u <= canvas["x"] + canvas["width"], (u, canvas)
+    assert canvas["y"] <= v <= canvas["y"] + canvas["height"], (v, canvas)
+    covering = [o for o in overlays if o["x"] <= u <= o["x"] + o["width"]
+                and o["y"] <= v <= o["y"] + o["height"]]
+    assert not covering, f"the hand at ({u:.0f}, {v:.0f}) px is under {covering}"
