@@ -30,7 +30,7 @@ from ..lessons import load_lessons, render
 from ..recording import Recording
 from ..tables import CONTROL_RATE_HZ, DAMPING_STEP_M
 from . import scene as sc
-from .readouts import KAPPA_SINGULAR
+from .readouts import KAPPA_SINGULAR, fmt
 
 if TYPE_CHECKING:
     from .session import Session, Settings
@@ -62,10 +62,10 @@ def colorize(values: np.ndarray, mask: np.ndarray, lo: float, hi: float) -> np.n
 def legend_html(label: str, lo: float, hi: float) -> str:
     stops = ", ".join(f"rgb{tuple(int(c) for c in row)}" for row in _CMAP)
     return (f'<div id="map-legend" style="font-size:0.8em">{label}: '
-            f'<span id="map-min">{lo:.4g}</span>'
+            f'<span id="map-min">{fmt(lo, ".4g")}</span>'
             f'<span style="display:inline-block;width:50%;height:0.8em;margin:0 6px;'
             f'background:linear-gradient(to right, {stops})"></span>'
-            f'<span id="map-max">{hi:.4g}</span></div>')
+            f'<span id="map-max">{fmt(hi, ".4g")}</span></div>')
 
 
 @dataclass(frozen=True)
@@ -447,7 +447,7 @@ class Extras:
         c = compare_step(arm, self._cmp_from, commanded_step(arm), lam)
         self.pinv_ghost.update(c.q_pinv)
         self.dls_ghost.update(c.q_dls)
-        pose = ", ".join(f"{v:.3f}°" for v in np.degrees(c.q))
+        pose = ", ".join(f"{fmt(v, '.3f')}°" for v in np.degrees(c.q))
         self.compare_md.content = (
             '<div id="compare" style="font-size:0.85em">asking the hand for 1 mm in x at '
             f"<span id='cmp-from'>({pose})</span>, where the arm was when this target was "

@@ -20,6 +20,7 @@ import viser
 
 from ..kinematics.numeric import IKResult
 from . import scene as sc
+from .readouts import fmt
 
 if TYPE_CHECKING:
     from ..hardware.mirror import Mirror
@@ -149,7 +150,7 @@ def status_html(st, mine: bool, held: bool, mirror_arm: str, session_arm: str) -
     else:
         state, color = "disconnected (retrying)", "#991b1b"
     sent = ("—" if st.q_sent_rad is None
-            else "(" + ", ".join(f"{np.degrees(v):.1f}" for v in st.q_sent_rad) + ")°")
+            else "(" + ", ".join(fmt(np.degrees(v), ".1f") for v in st.q_sent_rad) + ")°")
     us = "—" if st.pulse_us is None else "(" + ", ".join(str(v) for v in st.pulse_us) + ") µs"
     if mine:
         who = "this tab drives the servos"

@@ -29,14 +29,19 @@ STATUS_TEXT = {
 
 
 def fmt(v: float | None, spec: str) -> str:
-    """``v`` formatted with ``spec``; ∞ for infinities, — for missing values."""
+    """``v`` formatted with ``spec``; ∞ for infinities, — for missing values. A value that
+    prints as zero prints without a minus sign: −0.0001 at 3 decimals is 0.000, not -0.000."""
     if v is None:
         return "—"
     if math.isinf(v):
         return "∞"
     if math.isnan(v):  # never expected: the core reports singularities as inf
         return "—"
-    return format(v, spec)
+    text = format(v, spec)
+    if text.lstrip().startswith("-") and not any(
+            d in "123456789" for d in text.lower().partition("e")[0]):
+        return format(0.0, spec)
+    return text
 
 
 @dataclass(frozen=True)
@@ -58,29 +63,29 @@ def readout_html(r: Readout) -> str:
     status = STATUS_TEXT[res.status]
     bad = res.status is not Status.CONVERGED
     rows: list[tuple[str, str, str, bool]] = []  # (id, label, value, highlight)
-    rows.append(("target", "target", "(" + ", ".join(f"{v:.4f}" for v in r.target_m) + ") m",
+    rows.append(("target", "target", "(" + ", ".join(fmt(v, ".4f") for v in r.target_m) + ") m",
                  False))
     for name, q in zip(r.joint_names, np.degrees(res.q)):
-        rows.append((f"q-{name}", name, f"{q + 0.0:8.3f}°", False))
+        rows.append((f"q-{name}", name, f"{fmt(q, '8.3f')}°", False))
     for i, s in enumerate(m.sigma):
-        rows.append((f"sigma{i + 1}", f"σ{i + 1}", f"{s:.6f}", False))
+        rows.append((f"sigma{i + 1}", f"σ{i + 1}", fmt(s, ".6f"), False))
     rows.append(("kappa", "κ = σ1/σmin", fmt(m.condition, ".1f"),
                  m.singular or m.condition >= KAPPA_SINGULAR))
-    rows.append(("w", "manipulability w", f"{m.manipulability:.7f}", False))
+    rows.append(("w", "manipulability w", fmt(m.manipulability, ".7f"), False))
     if m.det is not None:
-        rows.append(("det", "det J", f"{m.det:.7f}", False))
+        rows.append(("det", "det J", fmt(m.det, ".7f"), False))
     rows.append(("degmm", "°/mm (weakest)", fmt(m.deg_per_mm_worst, ".3f"), False))
     rows.append(("speed", f"1 mm step at {m.rate_hz:g} Hz",
                  f"{fmt(m.step_speed_deg_s, ',.0f')} °/s (servo {m.servo_limit_deg_s:g})",
                  m.over_servo_limit))
     rows.append(("status", "status", status, bad))
     rows.append(("iterations", "iterations", str(res.iterations), False))
-    rows.append(("error", "residual", f"{res.error_m * 1000:.4g} mm", False))
+    rows.append(("error", "residual", f"{fmt(res.error_m * 1000, '.4g')} mm", False))
     if r.lam_used is not None:
-        rows.append(("lambda", "λ (last step)", f"{r.lam_used:.4f}", False))
+        rows.append(("lambda", "λ (last step)", fmt(r.lam_used, ".4f"), False))
     if r.drift_mm is not None:
-        rows.append(("drift", "tip drift (self-motion)", f"{r.drift_mm:.6f} mm", False))
-    rows.append(("time", "solve time", f"{r.solve_ms:.2f} ms", False))
+        rows.append(("drift", "tip drift (self-motion)", f"{fmt(r.drift_mm, '.6f')} mm", False))
+    rows.append(("time", "solve time", f"{fmt(r.solve_ms, '.2f')} ms", False))
     cells = "".join(
         f'<tr><td style="padding:1px 8px 1px 0;color:#555">{html.escape(label)}</td>'
         f'<td id="ro-{rid}" style="font-family:monospace;text-align:right;'
