@@ -251,7 +251,7 @@ class Extras:
             self.rec_md = gui.add_html("")
         self.recording: Recording | None = None
         self._recording_on = False
-        self._rec_note = ""   # why the recording stopped or missed a sample, if it did
+        self._rec_note = ""   # why the recording stopped or missed a sample, or its replay
         self._rec_t0 = 0.0
         self._map_key = None
         self.map_image = None
@@ -346,6 +346,7 @@ class Extras:
 
         samples = list(rec)
         s = self.s
+        self._say(f"replaying {len(samples)} samples…")
 
         def run() -> None:
             t0 = time.perf_counter()
@@ -356,9 +357,16 @@ class Extras:
                 target = tuple(sample.target_m) + (0.0,) * (3 - len(sample.target_m))
                 s.request(target_m=target, self_motion_rad=0.0, rejected="")
                 s.gizmo.position = target
-            self.rec_md.content = f"replayed {len(samples)} samples"
+            self._say(f"replayed {len(samples)} samples")
 
         threading.Thread(target=run, name="replay", daemon=True).start()
+
+    def _say(self, note: str) -> None:
+        """Show ``note`` under the recording's sample count until the next note (a new
+        recording clears it). The worker draws it with the count, so the next solve keeps it
+        instead of writing over it."""
+        self._rec_note = note
+        self.s.redraw()
 
     # --- worker side -----------------------------------------------------------------------
 

@@ -13,7 +13,7 @@ from playground.kinematics.arm import get_arm
 from playground.lessons import lesson_figures, load_lessons, render
 from playground.recording import Recording, read_targets_csv_text
 
-from .test_server import drag_and_wait, set_and_wait
+from .test_server import drag_and_wait, set_and_wait, shows_target
 from .wsclient import FakeBrowser, number, numbers
 
 PLANAR2 = get_arm("planar2")
@@ -264,6 +264,37 @@ def test_an_arm_change_stops_the_recording_and_says_so(playground, browser):
     assert playground.worker.errors == 0
     assert not session.settings.recording
     assert session.extras.recording.dof == 3
+
+
+def test_the_replay_says_how_many_samples_it_replayed_and_the_next_solve_keeps_it(
+        playground, browser):
+    b = browser()
+    b.wait_readout()
+    session = next(iter(playground.sessions.values()))
+    b.click("start recording")
+    targets = [(0.20, 0.10, 0.0), (0.22, 0.12, 0.0), (0.24, 0.14, 0.0)]
+    for t in targets:
+        drag_and_wait(b, t)
+    b.click("stop recording")
+    b.wait_for(lambda: not session.settings.recording, 3.0, "the recording to stop")
+    n = len(session.extras.recording)
+    assert n >= len(targets)
+    m = b.readout_mark()
+    b.click("replay recording")
+    # The replay ends on the last target recorded; the panel then says what it did …
+    r = b.wait_readout(shows_target(targets[-1], 2), since=m, what="the replay's last target")
+    assert r["ro-status"] == "converged"
+    said = f"replayed {n} samples"
+    b.wait_for(lambda: html_with(b, said), 5.0, "the replay's note")
+    # … and still says it after the next solves (here a drag and a view toggle).
+    drag_and_wait(b, (0.25, 0.10, 0.0))
+    set_and_wait(b, "other solutions (ghosts)", False)
+    b.wait_quiet(0.2)
+    panel = b._call(lambda: html_with(b, "rec-count"))
+    assert f"<i id='rec-note'>{said}</i>" in panel, panel
+    # A new recording starts with a clean panel.
+    b.click("start recording")
+    b.wait_for(lambda: "rec-note" not in html_with(b, "rec-count"), 3.0, "the note to go")
 
 
 def test_a_sample_the_recording_refuses_is_reported_not_raised(playground, browser):
