@@ -472,6 +472,51 @@ def test_lesson_5s_replay_shows_the_steps_its_text_quotes(playground, browser):
     assert max(np.degrees(steps)) <= float(figures["max_step_deg"]) + 0.005
 
 
+@pytest.mark.parametrize("lang", ["en", "ko"])
+def test_lesson_5s_steps_followed_in_order_replay_the_solve_it_quotes(playground, browser,
+                                                                      lang):
+    """Lesson 5's list, step by step as written, up to the step that switches the solver:
+    each **control** a step names is used in the order the text names it (λ is slid to
+    0.02). Whenever the replay is ticked it must hold the lesson's solve, its quoted
+    number of iterates; and opening the lesson again replays that solve, as the text says."""
+    import re
+
+    lesson = load_lessons(lang)[4]
+    assert lesson.slug == "05-damped-least-squares"
+    figures = lesson_figures(lesson)
+    n = int(figures["iterations"])
+    b = browser()
+    b.wait_readout()
+    b.set_value("language", lang)
+    b.wait_for(lambda: lesson.title in b.c.element("lesson").props["options"], 3.0,
+               f"the {lang} lessons")
+    _open_lesson(b, lesson)
+    steps = re.split(r"\n\d+\. ", _playground_section(lesson))[1:]
+    replayed = 0
+    for step in steps:
+        controls = re.findall(r"\*\*(.+?)\*\*", step)
+        if "solver" in controls:
+            break
+        for control in controls:
+            if control == "pinv vs DLS":
+                b.set_value("pinv vs DLS", True)
+                b.wait_for(lambda: html_with(b, 'id="compare"'), 3.0, "the comparison")
+            elif control == "λ":
+                b.set_value("λ", 0.02)
+                b.wait_for(lambda: "DLS λ=0.02<" in html_with(b, 'id="compare"'), 3.0,
+                           "the comparison at λ = 0.02")
+            elif control == "replay iterates":
+                b.set_value("replay iterates", True)
+                text = b.wait_for(lambda: html_with(b, 'id="replay"'), 3.0, "the replay")
+                assert f" of {n}:" in text, (lang, step, text)
+                assert b.element("iterate").props["max"] == n
+                replayed += 1
+    assert replayed == 1, "the steps before the solver switch never tick the replay"
+    _open_lesson(b, lesson)
+    b.wait_for(lambda: f" of {n}:" in html_with(b, 'id="replay"'), 3.0,
+               "the lesson's solve in the replay again")
+
+
 def test_lesson_4s_pinv_past_the_ring_drops_sigma2_to_almost_zero(playground, browser):
     lesson = load_lessons("en")[3]
     b = browser()
