@@ -452,6 +452,29 @@ def test_lessons_name_only_controls_the_playground_has(playground, browser, lang
             assert any(bold.lower() in n for n in names), (lesson.slug, bold)
 
 
+def test_the_readme_and_the_lessons_name_solvers_and_views_as_the_panel_does(playground,
+                                                                               browser):
+    """The README calls each choice of the solver menu and each *View* checkbox by its label
+    in the panel (the CLI name beside it), and no lesson asks for a solver by its CLI name
+    (*pinv*, *dls*, *adaptive*) where the menu says *pseudoinverse*, *DLS (fixed λ)*, …"""
+    import re
+    from pathlib import Path
+
+    b = browser()
+    b.wait_readout()
+    menu = list(b.element("solver").props["options"])
+    views = [b.element(label).label for label in ("other solutions (ghosts)",
+                                                  "manipulability ellipse")]
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text(encoding="utf-8")
+    for label in menu + views:
+        assert f"*{label}*" in readme, label
+    cli_names = {"pinv", "dls", "adaptive"} - set(menu)
+    for lang in ("en", "ko"):
+        for lesson in load_lessons(lang):
+            for italic in re.findall(r"(?<!\*)\*([^*\n]+)\*(?!\*)", lesson.body):
+                assert italic not in cli_names, (lang, lesson.slug, italic, menu)
+
+
 def test_lesson_5s_replay_shows_the_steps_its_text_quotes(playground, browser):
     lesson = load_lessons("en")[4]
     figures = lesson_figures(lesson)
