@@ -483,14 +483,15 @@ def _gram_step(rows: list, e: list, lam2: float | None, opts: SolverOptions):
 
     * ``lam2`` given, or the ``pinv`` (λ = 0) and ``dls`` (fixed λ) laws;
     * ``adaptive`` where the law gives λ = 0 for certain. With ``A`` the k×k Gram matrix,
-      ``σ_min² = λ_min(A) ≥ 1/‖A⁻¹‖_F =: σ_lb²`` (``σ_min ≥ 1/‖J⁻¹‖_F`` for a square J), so
+      ``σ_min² = λ_min(A) ≥ 1/‖L⁻¹‖_F² =: σ_lb²`` (``σ_min ≥ 1/‖J⁻¹‖_F`` for a square J), so
       λ = 0 when ``σ_lb ≥ σ0`` or the undamped step is at most Δq_ref (see
       :func:`_surely_undamped`).
 
-    None when a bound on ``cond(A + λ²I)`` (its trace times ``‖(A + λ²I)⁻¹‖_F``) exceeds
-    :data:`_GRAM_COND_MAX`: near a singularity, where the SVD's rank rule must decide what is
-    round-off. Up to three rows or joints solve in floats; larger ones by LAPACK, inverting J
-    itself when it is square and λ = 0.
+    None when a bound on ``cond(A + λ²I)`` (its trace times ``‖L⁻¹‖_F²`` of its Cholesky
+    factor, see :func:`_cholesky_inverse`) exceeds :data:`_GRAM_COND_MAX`: near a
+    singularity, where the SVD's rank rule must decide what is round-off. Up to three rows or
+    joints solve in floats; larger ones by LAPACK, inverting J itself when it is square and
+    λ = 0.
     """
     m, n = len(rows), len(rows[0])
     adaptive = False
@@ -515,54 +516,89 @@ def _gram_step(rows: list, e: list, lam2: float | None, opts: SolverOptions):
               math.fsum(map(mul, v2, v2))))
     else:
         A = [[math.fsum(map(mul, a, b)) for b in vecs[: i + 1]] for i, a in enumerate(vecs)]
-    inv, inv_fro = _spd_inverse(A, lam2)
-    if inv is None or not (math.fsum(A[i][i] for i in range(k)) + k * lam2) * inv_fro \
-            <= _GRAM_COND_MAX:   # (also catches a NaN)
+    factor = _cholesky_inverse(A, lam2)
+    if factor is None:
         return None
-    if wide and k == 3:
-        (i00, i01, i02), (_, i11, i12), (_, _, i22) = inv
-        e0, e1, e2 = e
-        y0, y1, y2 = (i00 * e0 + i01 * e1 + i02 * e2, i01 * e0 + i11 * e1 + i12 * e2,
-                      i02 * e0 + i12 * e1 + i22 * e2)
-        r0, r1, r2 = rows
-        step = [a * y0 + b * y1 + c * y2 for a, b, c in zip(r0, r1, r2)]
-    elif wide:
-        y = [math.fsum(map(mul, r, e)) for r in inv]
-        step = [math.fsum(map(mul, y, col)) for col in zip(*rows)]
+    M, inv_bound = factor
+    if not (math.fsum(A[i][i] for i in range(k)) + k * lam2) * inv_bound <= _GRAM_COND_MAX:
+        return None   # (also catches a NaN)
+    if wide:
+        y = _apply_spd_inverse(M, e)
+        if k == 3:
+            (r0, r1, r2), (y0, y1, y2) = rows, y
+            step = [a * y0 + b * y1 + c * y2 for a, b, c in zip(r0, r1, r2)]
+        else:
+            step = [math.fsum(map(mul, y, col)) for col in zip(*rows)]
     else:
-        g = [math.fsum(map(mul, c, e)) for c in vecs]
-        step = [math.fsum(map(mul, r, g)) for r in inv]
-    if adaptive and not _surely_undamped(opts, 1.0 / math.sqrt(inv_fro), step):
+        step = _apply_spd_inverse(M, [math.fsum(map(mul, c, e)) for c in vecs])
+    if adaptive and not _surely_undamped(opts, 1.0 / math.sqrt(inv_bound), step):
         return None
     return step, lam2
 
 
-def _spd_inverse(A: list, lam2: float):
-    """``((A + λ²I)⁻¹, its Frobenius norm)`` for a symmetric positive semi-definite A of
-    order 1, 2 or 3, given by the rows of its lower triangle (cofactors over the
-    determinant); ``(None, nan)`` where it is not invertible."""
+def _cholesky_inverse(A, lam2: float):
+    """``(L⁻¹, ‖L⁻¹‖_F²)`` for ``A + λ²I = LLᵀ`` (Cholesky), A symmetric positive
+    semi-definite of order 1–3 given by the rows of its lower triangle; None unless positive
+    definite.
+
+    ``‖L⁻¹‖_F² ≥ ‖A⁻¹‖_F ≥ 1/λ_min``, so it bounds the condition number and σ_min from the
+    safe side. Cholesky is backward stable: the factor is exact for A + δA with
+    ``‖δA‖ ≲ ε‖A‖``, so a nearly singular A shows as a tiny pivot and a huge bound. (An inverse
+    by cofactors is not: with two small eigenvalues its determinant errs by ~ε·cond², and
+    the bound computed from it let systems with cond ~10¹⁷ through.)
+    """
     k = len(A)
-    if k == 1:
-        a = A[0][0] + lam2
-        return ([[1.0 / a]], 1.0 / a) if a > 0.0 else (None, math.nan)
-    if k == 2:
-        a, b, d = A[0][0] + lam2, A[1][0], A[1][1] + lam2
-        det = a * d - b * b
-        if not det > 0.0:
-            return None, math.nan
-        inv = [[d / det, -b / det], [-b / det, a / det]]
-        return inv, math.sqrt(a * a + d * d + 2.0 * b * b) / det
-    (a00,), (a01, a11), (a02, a12, a22) = A
-    a00, a11, a22 = a00 + lam2, a11 + lam2, a22 + lam2
-    c00, c11, c22 = a11 * a22 - a12 * a12, a00 * a22 - a02 * a02, a00 * a11 - a01 * a01
-    c01, c02, c12 = a02 * a12 - a01 * a22, a01 * a12 - a02 * a11, a01 * a02 - a00 * a12
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    if not det > 0.0:
-        return None, math.nan
-    inv = [[c00 / det, c01 / det, c02 / det], [c01 / det, c11 / det, c12 / det],
-           [c02 / det, c12 / det, c22 / det]]
-    return inv, math.sqrt(c00 * c00 + c11 * c11 + c22 * c22
-                          + 2.0 * (c01 * c01 + c02 * c02 + c12 * c12)) / det
+    if k == 3:   # written out: the common case (desk3, arm6's position task)
+        (a00,), (a10, a11), (a20, a21, a22) = A
+        d0 = a00 + lam2
+        if not d0 > 0.0:
+            return None
+        l00 = math.sqrt(d0)
+        l10, l20 = a10 / l00, a20 / l00
+        d1 = a11 + lam2 - l10 * l10
+        if not d1 > 0.0:
+            return None
+        l11 = math.sqrt(d1)
+        l21 = (a21 - l20 * l10) / l11
+        d2 = a22 + lam2 - l20 * l20 - l21 * l21
+        if not d2 > 0.0:
+            return None
+        l22 = math.sqrt(d2)
+        m00, m11, m22 = 1.0 / l00, 1.0 / l11, 1.0 / l22
+        m10 = -l10 * m00 * m11
+        m21 = -l21 * m11 * m22
+        m20 = -(l20 * m00 + l21 * m10) * m22
+        M = [[m00], [m10, m11], [m20, m21, m22]]
+        return M, m00 * m00 + m11 * m11 + m22 * m22 + m10 * m10 + m21 * m21 + m20 * m20
+    L = [[0.0] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i + 1):
+            v = A[i][j] - math.fsum(L[i][p] * L[j][p] for p in range(j))
+            if i == j:
+                v += lam2
+                if not v > 0.0:
+                    return None
+                L[i][i] = math.sqrt(v)
+            else:
+                L[i][j] = v / L[j][j]
+    M = [[0.0] * (i + 1) for i in range(k)]
+    for i in range(k):
+        M[i][i] = 1.0 / L[i][i]
+        for j in range(i):
+            M[i][j] = -math.fsum(L[i][p] * M[p][j] for p in range(j, i)) * M[i][i]
+    return M, math.fsum(v * v for row in M for v in row)
+
+
+def _apply_spd_inverse(M: list, v: list) -> list:
+    """``(A + λ²I)⁻¹ v = L⁻ᵀ(L⁻¹ v)`` with ``M = L⁻¹``, given by its lower triangle's rows."""
+    if len(M) == 3:
+        (m00,), (m10, m11), (m20, m21, m22) = M
+        v0, v1, v2 = v
+        z0, z1, z2 = m00 * v0, m10 * v0 + m11 * v1, m20 * v0 + m21 * v1 + m22 * v2
+        return [m00 * z0 + m10 * z1 + m20 * z2, m11 * z1 + m21 * z2, m22 * z2]
+    k = len(M)
+    z = [math.fsum(M[i][p] * v[p] for p in range(i + 1)) for i in range(k)]
+    return [math.fsum(M[p][i] * z[p] for p in range(i, k)) for i in range(k)]
 
 
 def _gram_step_lapack(rows: list, e: list, lam2: float, wide: bool):

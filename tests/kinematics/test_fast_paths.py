@@ -243,6 +243,48 @@ def test_direct_solve_is_used_only_where_the_adaptive_law_gives_no_damping():
     assert answered and declined   # both outcomes were exercised
 
 
+@pytest.mark.parametrize("shape", [(3, 3), (3, 5), (5, 3)])
+def test_direct_solve_declines_systems_with_two_small_singular_values(shape):
+    """Two small σ in a generic orientation: an inverse by cofactors errs by ~ε·cond² there,
+    and the condition bound computed from it let cond(JJᵀ) ~ 10¹⁷ through with a step off by
+    orders of magnitude. Wherever the direct solve answers, cond(JJᵀ) (or JᵀJ) must be within
+    its bound and the step must be J⁺e; and where it answers for adaptive, the law's λ is 0."""
+    from playground.kinematics.numeric import (
+        _GRAM_COND_MAX,
+        SolverOptions,
+        _gram_step,
+        _lam2_one,
+        damped_step,
+    )
+
+    rng = np.random.default_rng(23)
+    m, n = shape
+    k = min(m, n)
+    answered = 0
+    for _ in range(3000):
+        U = np.linalg.qr(rng.normal(size=(m, m)))[0][:, :k]
+        V = np.linalg.qr(rng.normal(size=(n, n)))[0][:, :k]
+        s = np.array([0.3, *10.0 ** rng.uniform(-12, -1, k - 1)])
+        J = (U * s) @ V.T
+        e = rng.normal(0.0, 0.01, m)
+        sv = np.linalg.svd(J, compute_uv=False)
+        u_min = np.linalg.svd(J)[0][:, k - 1]
+        for solver in ("pinv", "adaptive"):
+            opts = SolverOptions(solver=solver)
+            got = _gram_step(J.tolist(), e.tolist(), None, opts)
+            if got is None:
+                continue
+            answered += 1
+            assert (sv[0] / sv[-1]) ** 2 <= _GRAM_COND_MAX
+            if solver == "adaptive":
+                assert _lam2_one(opts, float(sv[-1]), abs(float(u_min @ e))) == 0.0
+            want = damped_step(J, e, 0.0)
+            # a backward-stable solve of JJᵀ: a few ε·cond(JJᵀ) of the step
+            tol = 64 * np.finfo(float).eps * (sv[0] / sv[-1]) ** 2 * np.linalg.norm(want)
+            np.testing.assert_allclose(got[0], want, atol=tol, rtol=0)
+    assert answered > 100   # the test exercised the direct solve, not only the SVD
+
+
 @pytest.mark.parametrize("solver", ["pinv", "dls"])
 def test_direct_solve_leaves_near_singular_steps_to_the_svd(solver):
     """Undamped, a Jacobian with cond > 10⁴ takes the SVD, whose rank rule decides what is
