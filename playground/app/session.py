@@ -318,7 +318,7 @@ class Session:
         self.arm = arm
         self._sent = {}
         planar = arm.task == "xy"
-        self.redundancy_folder.visible = arm.dof > arm.position_dim and arm.task != "pose"
+        self.redundancy_folder.visible = _has_null_space(arm)
         r = arm.reach.outer_m
         nodes = []
         nodes.append(scene.add_grid("/ground", width=3 * r, height=3 * r, cell_size=r / 10,
@@ -513,7 +513,7 @@ class Session:
         rotation = wxyz_to_matrix(s.target_wxyz) if arm.task == "pose" else None
         solver = s.solver
         objective = None
-        if s.objective != "none" and arm.dof > arm.position_dim and arm.task != "pose":
+        if s.objective != "none" and _has_null_space(arm):
             objective = NullSpaceObjective(s.objective, gain=s.gain,
                                            obstacle_m=s.obstacle_m[: arm.position_dim])
         opts = _options(solver, s.lam, s.tol_m, s.max_iter, s.textbook)
@@ -531,7 +531,7 @@ class Session:
 
     def _swing(self, arm: Arm, s: Settings, result: IKResult) -> tuple[IKResult, float | None]:
         """Apply the self-motion slider: swing along the null space, tool held still."""
-        if not (s.self_motion_rad and arm.dof > arm.position_dim and arm.task != "pose"):
+        if not (s.self_motion_rad and _has_null_space(arm)):
             return result, None
         q = result.q
         tip0 = fk_pose(arm, q)[: arm.position_dim, 3]
@@ -606,7 +606,7 @@ class Session:
 
     def _keep_objective_flowing(self, arm: Arm, s: Settings, result: IKResult) -> None:
         """While a null-space objective still improves, step it again in 40 ms."""
-        if s.objective == "none" or arm.dof <= arm.position_dim or not result.converged:
+        if s.objective == "none" or not _has_null_space(arm) or not result.converged:
             return
         objective = NullSpaceObjective(s.objective, gain=s.gain,
                                        obstacle_m=s.obstacle_m[: arm.position_dim])
@@ -705,6 +705,12 @@ class Session:
 
 
 _UNSET = object()
+
+
+def _has_null_space(arm: Arm) -> bool:
+    """Spare joints for a null-space objective. A pose task has none here: the objectives
+    climb in the position null space, which would turn the tool off its target orientation."""
+    return arm.dof > arm.position_dim and arm.task != "pose"
 
 
 def _finite_pose(position, wxyz) -> bool:

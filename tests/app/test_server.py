@@ -863,6 +863,28 @@ def test_a_slow_objective_climbs_to_its_top_and_comes_to_rest(playground, browse
     np.testing.assert_array_equal(q_again, q)
 
 
+@pytest.mark.parametrize("objective", ["limits", "manipulability"])
+def test_an_objective_sent_for_a_pose_task_arm_leaves_the_tool_on_its_pose(playground, browser,
+                                                                           objective):
+    """arm6's null space for its position alone turns the tool: the objectives are for
+    position-task redundancy only (their folder is hidden for arm6), so one that a websocket
+    client sends anyway must not move the arm off its target orientation."""
+    arm = get_arm("arm6")
+    b = browser()
+    b.wait_readout()
+    set_and_wait(b, "arm", "arm6", lambda r: "ro-q-flange_roll" in r.cells)
+    session = _session(playground)
+    q_before = session.q.copy()
+    m = b.readout_mark()
+    b.set_value("null-space objective", objective)
+    b.wait_readout(since=m, what=f"a readout with objective {objective}")
+    b.wait_quiet(0.5, timeout=8.0)
+    T_target = fk_pose(arm, q_before)
+    Tq = fk_pose(arm, session.q)
+    assert np.linalg.norm(rotation_error(T_target[:3, :3], Tq[:3, :3])) < TOL_RAD
+    assert np.linalg.norm(Tq[:3, 3] - T_target[:3, 3]) < TOL_M
+
+
 def test_switching_an_objective_on_zeroes_the_self_motion(playground, browser):
     """The objective climbs from the unswung pose; a swing left on the slider would show a
     pose the objective never looked at (and a w below what it reached)."""
