@@ -36,8 +36,9 @@ the same steps with numpy; tests hold the two to the same iterates.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import Enum
+from functools import cached_property
 from operator import mul
 
 import numpy as np
@@ -197,7 +198,13 @@ class Iterate:
     error_rad: float     # orientation error [rad] (0 for position targets)
     lam: float           # damping used for the step from this iterate [m]
     step_rad: float      # ‖Δq‖ of that step [rad] (0 for the last iterate)
-    sigma_min: float     # smallest singular value of J here
+    jacobian: list = field(repr=False, compare=False)   # J here, as rows
+
+    @cached_property
+    def sigma_min(self) -> float:
+        """The smallest singular value of J here, computed when first asked for (a solve
+        records every iterate, and the direct solve of the step needs no SVD)."""
+        return float(np.linalg.svd(np.array(self.jacobian, dtype=float), compute_uv=False)[-1])
 
 
 @dataclass(frozen=True)
@@ -643,7 +650,7 @@ def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions, need_sigm
     ``rows`` is J as a list of rows. Two rows (planar arms, two or more joints) take the
     closed form of :func:`two_row_svd`, ``Δq = Jᵀ U diag(1/(σ² + λ²)) Uᵀ e``. Other shapes
     take the direct solve of :func:`_gram_step` where it applies (σ_min is then None unless
-    ``need_sigma``: it costs an SVD of its own, for a recorded history), and LAPACK's SVD
+    ``need_sigma``: it costs an SVD of its own), and LAPACK's SVD
     where it does not. Round-off σ (``≤ max(m, n) · ε · σ1``) count as zero.
     ``lam2`` None applies the solver's damping law, which needs ``σ_min`` and ``u_min``.
     """
@@ -679,14 +686,13 @@ def _damped_one(rows: list, e: list, lam2: float, opts: SolverOptions, need_sigm
     return (np.array(w) @ vt).tolist(), s_min, lam2
 
 
-def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objective,
-              need_sigma: bool = True):
+def _step_one(arm: Arm, rows: list, e: list, q: list, opts: SolverOptions, objective):
     """:func:`_step_batch` for one target, in floats (the interactive path).
 
     Returns ``(Δq, λ, σ_min, pinned)`` with Δq a list; ``pinned`` as in :func:`_step_batch`.
-    σ_min may be None unless ``need_sigma`` (see :func:`_damped_one`).
+    σ_min is None where the direct solve took the step (see :func:`_damped_one`).
     """
-    step, s_min, lam2 = _damped_one(rows, e, None, opts, need_sigma)
+    step, s_min, lam2 = _damped_one(rows, e, None, opts, need_sigma=False)
     n = len(q)
     if objective is not None and n > len(rows):
         J = np.array(rows)
@@ -771,18 +777,17 @@ def _solve_one(arm: Arm, p_t, R_t, q, opts: SolverOptions, objective, record: bo
         best = min(best, err)
         if converged or stall >= opts.stall_iter or k == opts.max_iter:
             if record:
-                s_min = float(np.linalg.svd(np.array(rows), compute_uv=False)[-1])
-                hist.append(Iterate(np.array(q), err_p, err_o, 0.0, 0.0, s_min))
+                hist.append(Iterate(np.array(q), err_p, err_o, 0.0, 0.0, rows))
             why = "converged" if converged else ("cap" if k == opts.max_iter else "stalled")
             return np.array(q), converged, k, err_p, err_o, hist, why
-        step, lam, s_min, pinned = _step_one(arm, rows, e, q, opts, objective, record)
+        step, lam, _, pinned = _step_one(arm, rows, e, q, opts, objective)
         if pinned:   # the last iterate: no step is taken from it
             if record:
-                hist.append(Iterate(np.array(q), err_p, err_o, 0.0, 0.0, s_min))
+                hist.append(Iterate(np.array(q), err_p, err_o, 0.0, 0.0, rows))
             return np.array(q), False, k, err_p, err_o, hist, "pinned"
         if record:
             hist.append(Iterate(np.array(q), err_p, err_o, lam,
-                                math.sqrt(math.fsum([v * v for v in step])), s_min))
+                                math.sqrt(math.fsum([v * v for v in step])), rows))
         q = _keep_in_limits_one(arm, [a + b for a, b in zip(q, step)])
     raise AssertionError("unreachable: the loop returns at k == max_iter")
 
