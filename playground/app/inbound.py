@@ -14,10 +14,13 @@ input (its callbacks then raise, or the input goes deaf).
 field by field: ``float`` a real number (NaN and ±inf included: the tab rejects those itself
 and says so in its readout), ``int`` an integer, ``str`` a string, ``Tuple[float, float, float]``
 exactly three real numbers, ``Dict[str, Any]`` a map with string keys, ``Optional[…]`` also
-nil, ``Literal[…]`` one of its values; a GUI update carries a value and nothing else (what
-viser's client sends; viser would set any attribute of the input's state the update names,
-``update_cb`` and ``removed`` among them); then viser's own decoder must accept the frame too (so
-a missing or unknown field is caught however viser spells its types). :func:`guard_messages`
+nil, ``Literal[…]`` one of its values; no field unknown and none missing; a GUI update
+carries a value and nothing else (what viser's client sends; viser would set any attribute of
+the input's state the update names, ``update_cb`` and ``removed`` among them). The checks are
+built once per message type. Where a type has a field these do not cover (a nested dataclass:
+only server→client types have one), viser's own decoder must accept the frame too; elsewhere a
+second decode would only repeat the work (a test holds that whatever passes, viser reads).
+:func:`guard_messages`
 puts it in front of viser's websocket handler (see :mod:`.viser_seam`): a frame with a problem
 is dropped before viser sees it, and the first one on each connection is said once on stderr.
 
@@ -61,55 +64,122 @@ def _real(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _check(value, annotation, where: str) -> str | None:
-    """Why ``value`` does not fit ``annotation`` (None: it fits, or the type is not one this
-    checks, such as ``Any`` or a nested dataclass)."""
-    origin = typing.get_origin(annotation)
-    args = typing.get_args(annotation)
-    if annotation is float:
-        return None if _real(value) else f"{where}: expected a number, got {_what(value)}"
-    if annotation is int:
-        return None if isinstance(value, int) and not isinstance(value, bool) else \
-            f"{where}: expected an integer, got {_what(value)}"
-    if annotation is bool or annotation is str or annotation is bytes:
-        return None if isinstance(value, annotation) else \
-            f"{where}: expected {annotation.__name__}, got {_what(value)}"
-    if origin is typing.Union:
-        if value is None and type(None) in args:
-            return None
-        found = [_check(value, a, where) for a in args if a is not type(None)]
-        return None if any(f is None for f in found) else found[0]
-    if origin is typing.Literal:
-        return None if value in args else \
-            f"{where}: expected one of {', '.join(map(repr, args))}, got {_what(value)}"
-    if origin is tuple:
-        if not isinstance(value, (list, tuple)):
-            return f"{where}: expected a list, got {_what(value)}"
-        if len(args) == 2 and args[1] is Ellipsis:
-            args = (args[0],) * len(value)
-        elif len(value) != len(args):
-            kinds = {a.__name__ if isinstance(a, type) else str(a) for a in args}
-            kind = "numbers" if kinds <= {"float", "int"} else "values"
-            return f"{where}: expected {len(args)} {kind}, got {_what(value)}"
-        for i, (v, a) in enumerate(zip(value, args)):
-            found = _check(v, a, f"{where}[{i}]")
-            if found is not None:
-                return found
-        return None
-    if origin is dict:
-        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-            return f"{where}: expected a map with text keys, got {_what(value)}"
-        return None
+Check = Callable[[Any, str], "str | None"]   # (value, where) → why it does not fit, or None
+
+
+def _number(value, where):
+    return None if _real(value) else f"{where}: expected a number, got {_what(value)}"
+
+
+def _integer(value, where):
+    return None if isinstance(value, int) and not isinstance(value, bool) else \
+        f"{where}: expected an integer, got {_what(value)}"
+
+
+def _anything(value, where):
     return None
 
 
 @functools.cache
-def _fields(message_type: type) -> dict[str, Any]:
-    """``{field name: annotation}`` of a viser message type (its dataclass fields only)."""
+def _compiled(annotation) -> tuple[Check, bool]:
+    """The check of one annotation, built once per annotation: ``(check, complete)``, where
+    ``complete`` is False if some part of it is not a type this checks (``Any`` is; a nested
+    dataclass is not), and viser's own reader must then be asked too."""
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if annotation is float:
+        return _number, True
+    if annotation is int:
+        return _integer, True
+    if annotation is bool or annotation is str or annotation is bytes:
+        kind = annotation
+
+        def exact(value, where):
+            return None if isinstance(value, kind) else \
+                f"{where}: expected {kind.__name__}, got {_what(value)}"
+        return exact, True
+    if annotation is Any:
+        return _anything, True
+    if origin is typing.Union:
+        optional = type(None) in args
+        parts = [_compiled(a) for a in args if a is not type(None)]
+        checks = [c for c, _ in parts]
+
+        def union(value, where):
+            if value is None and optional:
+                return None
+            found = [c(value, where) for c in checks]
+            return None if any(f is None for f in found) else found[0]
+        return union, all(ok for _, ok in parts)
+    if origin is typing.Literal:
+        allowed = ", ".join(map(repr, args))
+
+        def literal(value, where):
+            return None if value in args else \
+                f"{where}: expected one of {allowed}, got {_what(value)}"
+        return literal, True
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            each, ok = _compiled(args[0])
+
+            def any_length(value, where):
+                if not isinstance(value, (list, tuple)):
+                    return f"{where}: expected a list, got {_what(value)}"
+                for i, v in enumerate(value):
+                    found = each(v, f"{where}[{i}]")
+                    if found is not None:
+                        return found
+                return None
+            return any_length, ok
+        parts = [_compiled(a) for a in args]
+        checks = [c for c, _ in parts]
+        kinds = {a.__name__ if isinstance(a, type) else str(a) for a in args}
+        kind = "numbers" if kinds <= {"float", "int"} else "values"
+        numbers = all(c is _number for c in checks)
+
+        def fixed(value, where):
+            if not isinstance(value, (list, tuple)):
+                return f"{where}: expected a list, got {_what(value)}"
+            if len(value) != len(checks):
+                return f"{where}: expected {len(checks)} {kind}, got {_what(value)}"
+            if numbers and all(type(v) is float for v in value):
+                return None           # the gizmo's poses: plain floats, nothing to look at
+            for i, (v, c) in enumerate(zip(value, checks)):
+                found = c(v, f"{where}[{i}]")
+                if found is not None:
+                    return found
+            return None
+        return fixed, all(ok for _, ok in parts)
+    if origin is dict:
+        def text_keys(value, where):
+            if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+                return f"{where}: expected a map with text keys, got {_what(value)}"
+            return None
+        return text_keys, True
+    return _anything, False
+
+
+@dataclasses.dataclass(frozen=True)
+class _Plan:
+    """How to check one message type: each field's check, the fields it cannot go without,
+    and whether the checks cover everything viser's reader could fail on."""
+
+    checks: dict[str, Check]
+    required: tuple[str, ...]
+    complete: bool
+
+
+@functools.cache
+def _plan(message_type: type) -> _Plan:
     from viser.infra._messages import get_type_hints_cached
 
     hints = get_type_hints_cached(message_type)
-    return {f.name: hints[f.name] for f in dataclasses.fields(message_type) if f.name in hints}
+    fields = [f for f in dataclasses.fields(message_type) if f.name in hints]
+    compiled = {f.name: _compiled(hints[f.name]) for f in fields}
+    required = tuple(f.name for f in fields if f.init and f.default is dataclasses.MISSING
+                     and f.default_factory is dataclasses.MISSING)
+    return _Plan({k: c for k, (c, _) in compiled.items()}, required,
+                 all(ok for _, ok in compiled.values()))
 
 
 def _message_types() -> dict[str, type]:
@@ -135,25 +205,30 @@ def problem(raw) -> str | None:
     message_type = _message_types().get(name) if isinstance(name, str) else None
     if message_type is None:
         return f"unknown message type {_what(name)}"
-    fields = _fields(message_type)
+    plan = _plan(message_type)
     for key, value in mapping.items():
         if key == "type":
             continue
-        if key not in fields:
+        check = plan.checks.get(key)
+        if check is None:
             return f"{name} has no field {_what(key)}"
-        found = _check(value, fields[key], f"{name}.{key}")
+        found = check(value, f"{name}.{key}")
         if found is not None:
             return found
+    for key in plan.required:
+        if key not in mapping:
+            return f"{name} is missing its field {key!r}"
     updates = mapping.get("updates")
     if name == "GuiUpdateMessage" and isinstance(updates, dict) and list(updates) != ["value"]:
         # viser's client sends {value} only, but viser sets any attribute the map names
         # on the input's state: its callbacks, its sync hook, "removed", its props
         keys = ", ".join(shown(str(k)) for k in list(updates)[:4])
         return f"GuiUpdateMessage.updates: expected only a value, got {keys or 'nothing'}"
-    try:                         # viser's own reader, whatever its types say
-        _messages.Message.deserialize(raw)
-    except Exception as exc:
-        return f"{name} does not decode ({type(exc).__name__}: {shown(str(exc))})"
+    if not plan.complete:        # a type this does not check: viser's own reader decides
+        try:
+            _messages.Message.deserialize(raw)
+        except Exception as exc:
+            return f"{name} does not decode ({type(exc).__name__}: {shown(str(exc))})"
     return None
 
 

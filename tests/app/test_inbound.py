@@ -11,12 +11,15 @@ from __future__ import annotations
 import logging
 import math
 import time
+import typing
 
 import msgpack
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
-from playground.app.inbound import SAID_MAX, DropLog, problem
+from playground.app.inbound import SAID_MAX, DropLog, _message_types, _plan, problem
 
 from .test_server import drag_and_wait
 
@@ -31,7 +34,7 @@ BAD = {
     "extra-field": ({**GIZMO, "extra": 1}, "TransformControlsUpdateMessage has no field "
                                            "str 'extra'"),
     "missing-field": ({k: v for k, v in GIZMO.items() if k != "position"},
-                      "TransformControlsUpdateMessage does not decode (TypeError"),
+                      "TransformControlsUpdateMessage is missing its field 'position'"),
     "short-position": ({**GIZMO, "position": [0.2]},
                        "TransformControlsUpdateMessage.position: expected 3 numbers, got a "
                        "list of 1"),
@@ -55,7 +58,7 @@ BAD = {
     "gui-removed": ({**GUI, "updates": {"value": 1, "removed": True}},
                     "expected only a value, got 'value', 'removed'"),
     "gui-nothing": ({**GUI, "updates": {}}, "expected only a value, got nothing"),
-    "camera-empty": ({"type": "ViewerCameraMessage"}, "ViewerCameraMessage does not decode"),
+    "camera-empty": ({"type": "ViewerCameraMessage"}, "ViewerCameraMessage is missing its field"),
 }
 
 
@@ -171,3 +174,61 @@ def test_nothing_a_real_browser_sends_is_dropped(playground):
         finally:
             browser.close()
     assert playground.gate.drops.dropped == 0
+
+
+def _values(annotation):
+    """Every kind of value :func:`problem` lets through for ``annotation`` (a strategy)."""
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if annotation is float:
+        return st.one_of(st.floats(allow_nan=True), st.integers(-2**63, 2**63 - 1))
+    if annotation is int:
+        return st.integers(-2**63, 2**63 - 1)
+    if annotation is bool:
+        return st.booleans()
+    if annotation is str:
+        return st.text(max_size=8)
+    if annotation is bytes:
+        return st.binary(max_size=8)
+    if annotation is typing.Any:
+        small = st.integers(-2**63, 2**63 - 1)
+        return st.one_of(st.none(), small, st.text(max_size=4), st.lists(small, max_size=3))
+    if origin is typing.Union:
+        return st.one_of(*[st.none() if a is type(None) else _values(a) for a in args])
+    if origin is typing.Literal:
+        return st.sampled_from(args)
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return st.lists(_values(args[0]), max_size=4)
+        return st.tuples(*[_values(a) for a in args]).map(list)
+    if origin is dict:
+        return st.dictionaries(st.text(max_size=4), _values(typing.Any), max_size=3)
+    raise AssertionError(f"no values for {annotation!r}")
+
+
+COMPLETE = sorted(name for name, t in _message_types().items() if _plan(t).complete)
+
+
+def test_most_message_types_are_checked_without_viser_s_reader():
+    """The gizmo's and the GUI's messages (a tab's traffic) skip the second decode."""
+    assert {"TransformControlsUpdateMessage", "GuiUpdateMessage",
+            "ViewerCameraMessage"} <= set(COMPLETE)
+
+
+@pytest.mark.parametrize("name", COMPLETE)
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(data=st.data())
+def test_what_passes_a_complete_check_viser_reads(name, data):
+    """For a type whose check is complete (viser's reader is then not asked), every frame
+    the check passes must decode in viser's reader: required fields only, or all of them."""
+    from viser.infra._messages import Message, get_type_hints_cached
+
+    message_type = _message_types()[name]
+    hints = get_type_hints_cached(message_type)
+    plan = _plan(message_type)
+    keys = plan.required if data.draw(st.booleans()) else tuple(plan.checks)
+    mapping = {"type": name, **{k: data.draw(_values(hints[k]), label=k) for k in keys}}
+    if name == "GuiUpdateMessage":
+        mapping["updates"] = {"value": mapping["updates"].get("value", 1)}
+    raw = msgpack.packb(mapping)
+    assert problem(raw) is None, mapping
+    Message.deserialize(raw)      # raises if the check let through what viser cannot read
