@@ -87,11 +87,22 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK   # utime + stime
 
 
+def family(pid: int) -> list[int]:
+    """``pid`` and its child processes (``serve --processes N``'s helpers)."""
+    kids = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            kids += [int(k) for k in (task / "children").read_text().split()]
+        except OSError:
+            pass
+    return [pid] + kids
+
+
 class ServerProcess:
-    def __init__(self, arm: str, port: int):
+    def __init__(self, arm: str, port: int, processes: int = 1):
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "playground.cli", "serve", "--host", "127.0.0.1",
-             "--port", str(port), "--arm", arm],
+             "--port", str(port), "--arm", arm, "--processes", str(processes)],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         deadline = time.monotonic() + 30
         self.port = None
@@ -114,11 +125,15 @@ class ServerProcess:
     def pid(self) -> int:
         return self.proc.pid
 
+    def cpu_s(self) -> float:
+        """CPU time of the server's processes (all of them with ``--processes``)."""
+        return sum(proc_cpu_s(p) for p in family(self.pid))
+
     def rss_mb(self) -> float:
-        return proc_status_kb(self.pid, "VmRSS") / 1024
+        return sum(proc_status_kb(p, "VmRSS") for p in family(self.pid)) / 1024
 
     def peak_mb(self) -> float:
-        return proc_status_kb(self.pid, "VmHWM") / 1024
+        return sum(proc_status_kb(p, "VmHWM") for p in family(self.pid)) / 1024
 
     def stop(self) -> None:
         if self.proc.poll() is None:
@@ -254,7 +269,7 @@ async def run_n(server: ServerProcess, n: int, duration: float, rate: float,
             await tab.client.set_value("control", TRACK)
     await asyncio.sleep(0.5)
     rss_before = server.rss_mb()
-    cpu0, client0, wall0 = proc_cpu_s(server.pid), time.process_time(), time.perf_counter()
+    cpu0, client0, wall0 = server.cpu_s(), time.process_time(), time.perf_counter()
     lags: list[tuple[float, float]] = []
     t0 = time.perf_counter() + 0.2
     # Stagger the tabs across one period, as independent users would be.
@@ -262,7 +277,7 @@ async def run_n(server: ServerProcess, n: int, duration: float, rate: float,
     total = warmup + duration
     await asyncio.gather(*(drive(tab, s, total, rate, lags) for tab, s in zip(tabs, starts)))
     await asyncio.sleep(1.0)             # let the last answers arrive
-    cpu = proc_cpu_s(server.pid) - cpu0
+    cpu = server.cpu_s() - cpu0
     client_cpu, wall = time.process_time() - client0, time.perf_counter() - wall0
     t_measure = t0 + warmup
     exact, fresh = [], []
@@ -355,6 +370,9 @@ def main(argv=None) -> int:
                    help="solve (default), or track: every tab in control mode at 100 Hz")
     p.add_argument("--repeat", type=int, default=1,
                    help="runs of each N, one after another (the target: 5 in a row)")
+    p.add_argument("--processes", type=int, default=1,
+                   help="serve --processes N: the server's processes (CPU and RSS are "
+                        "their sums)")
     args = p.parse_args(argv)
     duration = 60.0 if args.long else args.duration
     counts = [int(v) for v in args.clients.split(",") if v.strip()]
@@ -363,10 +381,11 @@ def main(argv=None) -> int:
     if duration * args.rate > 10_000:
         p.error("at most 10 000 updates per tab (the raster's unique targets)")
 
-    server = ServerProcess(args.arm, free_port())
+    server = ServerProcess(args.arm, free_port(), args.processes)
     try:
         rss_start = server.rss_mb()
-        print(f"server: pid {server.pid} on 127.0.0.1:{server.port}, RSS {rss_start:.1f} MB",
+        print(f"server: pid {server.pid} on 127.0.0.1:{server.port}, {args.processes} "
+              f"process(es), RSS {rss_start:.1f} MB",
               flush=True)
         rows = []
         for n in counts:

@@ -232,7 +232,8 @@ def cmd_serve(args) -> int:
                  mirror_device=args.device or "firmware",
                  allow_origins=tuple(args.allow_origin or ()),
                  require_token=True if args.require_token else None,
-                 package_roots=package_roots(args.package_root or ()), lang=args.lang)
+                 package_roots=package_roots(args.package_root or ()), lang=args.lang,
+                 processes=args.processes)
 
 
 def check_serve_options(args) -> None:
@@ -241,6 +242,7 @@ def check_serve_options(args) -> None:
     means something beside another (``--tip`` beside ``--urdf``) is refused alone rather
     than ignored."""
     from .app.guard import Origin
+    from .app.processes import check_processes
 
     if not 0 <= args.port <= 65535:
         raise InvalidInput(f"--port must be 1 to 65535 (or 0 for any free port), "
@@ -259,6 +261,7 @@ def check_serve_options(args) -> None:
             raise InvalidInput(f"{option} applies to {needs}, which was not given; add "
                                f"{needs} {'FILE' if needs == '--urdf' else 'URL'} or drop "
                                f"{option}")
+    check_processes(args.processes, args.mirror)
     if args.mirror is not None and not args.mirror.strip():
         raise InvalidInput("--mirror must be a pyserial URL (/dev/ttyUSB0, COM3, "
                            "socket://host:port) or emulator, got ''")
@@ -358,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lang", choices=LANGS, default="en",
                    help="the language a new tab starts in (each tab can switch in its panel; "
                         "opening a Korean lesson switches to Korean)")
+    p.add_argument("--processes", type=int, default=1, metavar="N",
+                   help="serve the port from N processes, each tab in one of them: a "
+                        "classroom of tabs then uses N cores (default 1; not with --mirror)")
     p.set_defaults(func=cmd_serve)
 
     p = sub.add_parser("export-urdf", help="write an arm preset as a URDF")

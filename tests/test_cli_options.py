@@ -160,6 +160,10 @@ SERVE = {
     "mirror-empty": (["--mirror", ""], "--mirror", "got ''", "emulator"),
     "origin-bad": (["--allow-origin", "evil"], "--allow-origin", "'evil'", "http://host:port"),
     "arm-unknown": (["--arm", "ur5"], "unknown arm", "'ur5'", "planar2"),
+    "processes-zero": (["--processes", "0"], "--processes", "got 0", "from 1 to 16"),
+    "processes-many": (["--processes", "99"], "--processes", "got 99", "from 1 to 16"),
+    "processes-with-mirror": (["--processes", "2", "--mirror", "emulator"], "--processes 2",
+                              "--mirror", "only one process can own the serial port"),
 }
 
 

@@ -108,15 +108,20 @@ class Playground:
                  mirror: str | None = None, calibration: str | None = None,
                  mirror_device: str = "firmware", allow_origins: tuple[str, ...] = (),
                  require_token: bool | None = None,
-                 package_roots: dict[str, str] | None = None, lang: str = "en"):
+                 package_roots: dict[str, str] | None = None, lang: str = "en",
+                 listen_socket: socket.socket | None = None, tokens: Tokens | None = None):
         """``package_roots``: where ``package://NAME/…`` meshes of ``urdf`` live (NAME → folder);
         ``allow_origins``: origins accepted besides the page's own (``--allow-origin``);
         ``require_token``: ask every page and websocket for the join token, and only
-        operators may take the mirror (None, the default: when ``host`` is not loopback)."""
+        operators may take the mirror (None, the default: when ``host`` is not loopback);
+        ``listen_socket``: serve on this bound socket (shared by the processes of
+        ``serve --processes``) instead of binding ``host``:``port``; ``tokens``: the tokens to
+        ask for (the first process's), instead of new ones."""
         # viser fails on its own thread for a bad port, and the server then never starts.
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise InvalidInput(f"port must be 1 to 65535 (or 0 for any free port), got {port!r}")
-        check_host(host, port)
+        if listen_socket is None:
+            check_host(host, port)
         allow_origins = tuple(allow_origins)
         for origin in allow_origins:
             Origin.parse(origin)  # a bad --allow-origin fails here, naming it
@@ -160,12 +165,13 @@ class Playground:
         self.host = host
         if require_token is None:
             require_token = not is_loopback(host)
-        self.tokens = Tokens.new() if require_token else None
+        self.tokens = (tokens or Tokens.new()) if require_token else None
         self._operators: dict[int, bool] = {}   # client id → its websocket had the token
         self.gate = Gate(lambda bound: Policy.for_server(host, bound, allow_origins),
                          tokens=self.tokens)
         self.server, tried = build_guarded(
-            lambda: LocalOnlyViserServer(host=host, port=port, verbose=False), self.gate)
+            lambda: LocalOnlyViserServer(host=host, port=port, verbose=False), self.gate,
+            listen_socket)
         if port != 0 and len(tried) > 1:  # taken since check_host: viser moved to another
             self.server.stop()
             if self.mirror_hub is not None:
@@ -319,28 +325,49 @@ def _warm_kernel() -> None:
         traceback.print_exc()
 
 
+def warm_kernel_in_background() -> None:
+    """Load the compiled kernel (from its disk cache) while the server starts and the browser
+    opens the page, so the first tab's first solve does not pay for it (~0.8 s of CPU)."""
+    threading.Thread(target=_warm_kernel, name="kernel-warm", daemon=True).start()
+
+
 def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
           urdf: str | None = None, tip_link: str | None = None, mirror: str | None = None,
           calibration: str | None = None, mirror_device: str = "firmware",
           allow_origins: tuple[str, ...] = (), require_token: bool | None = None,
-          package_roots: dict[str, str] | None = None, lang: str = "en") -> int:
+          package_roots: dict[str, str] | None = None, lang: str = "en",
+          processes: int = 1) -> int:
     """Run the playground until Ctrl-C (or SIGTERM/SIGHUP, which stop the same way: with a
-    mirror, the servos get their stop frame)."""
+    mirror, the servos get their stop frame). ``processes`` > 1: that many processes serve
+    the port, each tab in one of them (see :mod:`.processes`)."""
     from ..hardware.commands import stop_report
     from ..stop_signals import StopSignals
+    from .processes import HelperConfig, Helpers, check_processes, listen_socket
+
+    check_processes(processes, mirror)
+    sock = None
+    if processes > 1:
+        check_host(host, port)
+        sock = listen_socket(host, port)
 
     # The solver thread and viser's event loop share the GIL. Python hands it over every 5 ms
     # by default, so a drag event could wait that long just to be read; 1 ms keeps a busy
     # worker from holding up the event loop (and the readouts it sends) for long.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
-    # Load the compiled kernel (from its disk cache) while the server starts and the browser
-    # opens the page, so the first tab's first solve does not pay for it (~0.8 s of CPU).
-    threading.Thread(target=_warm_kernel, name="kernel-warm", daemon=True).start()
+    warm_kernel_in_background()
+    helpers = None
     with StopSignals() as stop:  # a signal is acted on in stop.sleep(), never mid-call
         app = Playground(host, port, arm_name, urdf, tip_link, mirror, calibration, mirror_device,
                          allow_origins=allow_origins, require_token=require_token,
-                         package_roots=package_roots, lang=lang)
+                         package_roots=package_roots, lang=lang, listen_socket=sock)
         try:  # from here on, a stop (Ctrl-C, SIGTERM) at any point still runs app.stop()
+            if sock is not None:   # before the address is printed: every process serves
+                tokens = app.tokens
+                helpers = Helpers.start(HelperConfig(
+                    host, arm_name, urdf, tip_link,
+                    tuple(allow_origins), tokens is not None,
+                    (tokens.join, tokens.operator) if tokens is not None else None,
+                    dict(package_roots or {}), lang), sock, processes - 1)
             if not is_loopback(host):  # once it is bound: a host that fails gets one line
                 print(f"ik-playground: WARNING: binding {host}: anyone who can reach port "
                       f"{app.port} with the join token can steer an arm in the browser. There is "
@@ -357,14 +384,26 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
             others = primary_address() if host in ("0.0.0.0", "::") else None
             if others is not None:
                 print(f"ik-playground: from other machines: {app.url(host=others)}", flush=True)
+            if helpers is not None:
+                print(f"ik-playground: {processes} processes serve this port; each tab "
+                      f"is wholly in one of them", flush=True)
             print(f"ik-playground: open {app.url()} in a browser (Ctrl-C stops)", flush=True)
             while True:
-                stop.sleep(3600)
+                stop.sleep(1.0)
+                _say_exited(helpers)
         except KeyboardInterrupt:
             print("\nik-playground: stopped", file=sys.stderr)
         finally:
+            if helpers is not None:
+                _say_exited(helpers)   # one that died just before the stop, too
+                helpers.stop()
             stop_seq = app.stop()
             if app.mirror_hub is not None:
                 print(f"ik-playground: {stop_report(app.mirror_hub.mirror, stop_seq)}",
                       file=sys.stderr, flush=True)
     return 0
+
+
+def _say_exited(helpers) -> None:
+    for line in helpers.check() if helpers is not None else ():
+        print(line, file=sys.stderr, flush=True)

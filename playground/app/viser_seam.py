@@ -45,6 +45,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import http
+import socket
 import sys
 import threading
 import weakref
@@ -142,11 +143,14 @@ class Gate:
                                   f"ik-playground refused this request: {verdict.reason}\n")
 
 
-def build_guarded(build: Callable[[], S], gate: Gate) -> tuple[S, tuple[int, ...]]:
+def build_guarded(build: Callable[[], S], gate: Gate,
+                  sock: socket.socket | None = None) -> tuple[S, tuple[int, ...]]:
     """``build()`` (which constructs a ``viser.ViserServer``) with ``gate`` in front of the
     server it starts. Returns the server and the ports viser tried to bind, in order (more
-    than one: the ones before the last were taken). Raises :class:`SeamMoved` if viser never
-    called websockets' ``serve`` with a ``process_request`` while ``build()`` ran."""
+    than one: the ones before the last were taken). With ``sock`` (a bound, listening socket,
+    possibly shared with other processes) viser serves on it instead of binding its own.
+    Raises :class:`SeamMoved` if viser never called websockets' ``serve`` with a
+    ``process_request`` while ``build()`` ran."""
     import websockets.asyncio.server as ws_server
 
     tried: list[int] = []
@@ -157,10 +161,16 @@ def build_guarded(build: Callable[[], S], gate: Gate) -> tuple[S, tuple[int, ...
             if sys._getframe(1).f_globals.get("__name__") != VISER_MODULE \
                     or "process_request" not in kwargs:
                 return real(handler, *args, **kwargs)
-            tried.append(args[1] if len(args) > 1 else kwargs.get("port"))
             kwargs["process_request"] = gate.wrap(kwargs["process_request"])
             kwargs["max_size"] = MAX_MESSAGE_BYTES
-            return real(guard_messages(handler, gate.drops), *args, **kwargs)
+            guarded = guard_messages(handler, gate.drops)
+            if sock is not None:    # host and port are the socket's: serve on it as it is
+                tried.append(sock.getsockname()[1])
+                kwargs.pop("host", None)
+                kwargs.pop("port", None)
+                return real(guarded, sock=sock, **kwargs)
+            tried.append(args[1] if len(args) > 1 else kwargs.get("port"))
+            return real(guarded, *args, **kwargs)
 
         ws_server.serve = serve
         try:
