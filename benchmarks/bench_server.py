@@ -98,6 +98,27 @@ def family(pid: int) -> list[int]:
     return [pid] + kids
 
 
+def tabs_per_process(pids: list[int], port: int) -> list[int]:
+    """How many websockets (established TCP connections on ``port``) each process holds."""
+    inodes = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            f = line.split()
+            if int(f[1].rsplit(":", 1)[1], 16) == port and f[3] == "01":   # ESTABLISHED
+                inodes.add(f[9])
+    counts = []
+    for pid in pids:
+        n = 0
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            try:
+                target = os.readlink(fd)
+            except OSError:
+                continue
+            n += target.startswith("socket:[") and target[8:-1] in inodes
+        counts.append(n)
+    return counts
+
+
 class ServerProcess:
     def __init__(self, arm: str, port: int, processes: int = 1):
         self.proc = subprocess.Popen(
@@ -180,6 +201,7 @@ class RunResult:
     rss_before_mb: float
     rss_after_mb: float
     tick_rates: list[float]     # track mode: each tab's ticks per second (from its frames)
+    split: list[int]            # tabs held by each server process (--processes)
 
 
 class Tab:
@@ -268,6 +290,7 @@ async def run_n(server: ServerProcess, n: int, duration: float, rate: float,
         if mode == "track":
             await tab.client.set_value("control", TRACK)
     await asyncio.sleep(0.5)
+    split = tabs_per_process(family(server.pid), server.port)
     rss_before = server.rss_mb()
     cpu0, client0, wall0 = server.cpu_s(), time.process_time(), time.perf_counter()
     lags: list[tuple[float, float]] = []
@@ -292,7 +315,7 @@ async def run_n(server: ServerProcess, n: int, duration: float, rate: float,
         await tab.client.close()
     await asyncio.sleep(0.5)
     return RunResult(n, duration, len(measured), readouts, exact, fresh, measured, cpu,
-                     client_cpu, wall, rss_before, server.rss_mb(), tick_rates)
+                     client_cpu, wall, rss_before, server.rss_mb(), tick_rates, split)
 
 
 # --- report ------------------------------------------------------------------------------------
@@ -318,7 +341,7 @@ def row(r: RunResult) -> dict:
         "first": first, "last": last, "growth": last / first if first else float("nan"),
         "lag99": pct(np.array(r.send_lag_s) * 1000, 99),
         "cpu": r.cpu_s / r.wall_s * 100, "client": r.client_cpu_s / r.wall_s * 100,
-        "rss0": r.rss_before_mb, "rss1": r.rss_after_mb,
+        "rss0": r.rss_before_mb, "rss1": r.rss_after_mb, "split": "/".join(map(str, r.split)),
         "ticks": pct(r.tick_rates, 50) if r.tick_rates else float("nan"),
         "ticks5": pct(r.tick_rates, 5) if r.tick_rates else float("nan"),
     }
@@ -333,7 +356,8 @@ COLUMNS = (  # header, width, format, key
     ("p50 1st⅓", 8, "{:>8.1f}", "first"), ("p50 last⅓", 9, "{:>9.1f}", "last"),
     ("last/1st", 8, "{:>8.2f}", "growth"), ("send lag p99", 12, "{:>12.1f}", "lag99"),
     ("srv CPU", 7, "{:>6.0f}%", "cpu"), ("tabs CPU", 8, "{:>7.0f}%", "client"),
-    ("RSS MB", 11, "{:>11}", "rss"), ("load", 5, "{:>5.1f}", "load"),
+    ("RSS MB", 11, "{:>11}", "rss"), ("tabs/process", 12, "{:>12}", "split"),
+    ("load", 5, "{:>5.1f}", "load"),
 )
 TRACK_COLUMNS = (("ticks/s p50", 11, "{:>11.1f}", "ticks"), ("ticks/s p5", 10, "{:>10.1f}",
                                                               "ticks5"))

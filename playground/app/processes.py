@@ -189,7 +189,7 @@ def helper_main(fd: int) -> int:
                          config.tip_link, allow_origins=config.allow_origins,
                          require_token=config.require_token,
                          package_roots=config.package_roots or None, lang=config.lang,
-                         listen_socket=sock, tokens=tokens)
+                         listen_socket=sock, tokens=tokens, quiet=True)
         try:
             print(READY, file=ready_out, flush=True)
             while not orphaned.is_set():

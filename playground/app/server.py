@@ -109,14 +109,16 @@ class Playground:
                  mirror_device: str = "firmware", allow_origins: tuple[str, ...] = (),
                  require_token: bool | None = None,
                  package_roots: dict[str, str] | None = None, lang: str = "en",
-                 listen_socket: socket.socket | None = None, tokens: Tokens | None = None):
+                 listen_socket: socket.socket | None = None, tokens: Tokens | None = None,
+                 quiet: bool = False):
         """``package_roots``: where ``package://NAME/…`` meshes of ``urdf`` live (NAME → folder);
         ``allow_origins``: origins accepted besides the page's own (``--allow-origin``);
         ``require_token``: ask every page and websocket for the join token, and only
         operators may take the mirror (None, the default: when ``host`` is not loopback);
         ``listen_socket``: serve on this bound socket (shared by the processes of
         ``serve --processes``) instead of binding ``host``:``port``; ``tokens``: the tokens to
-        ask for (the first process's), instead of new ones."""
+        ask for (the first process's), instead of new ones; ``quiet``: say nothing at
+        start-up (a helper process: the first one has said it)."""
         # viser fails on its own thread for a bad port, and the server then never starts.
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise InvalidInput(f"port must be 1 to 65535 (or 0 for any free port), got {port!r}")
@@ -136,8 +138,9 @@ class Playground:
             load_urdf_model(Path(urdf), roots)   # parsed once, shared by every tab
             if arm.name in BUILT_IN:     # e.g. a preset written by export-urdf, loaded back
                 taken, arm = arm.name, replace(arm, name=f"{arm.name}-urdf")
-                print(f"ik-playground: {urdf} names its robot {taken!r}, a built-in preset; "
-                      f"serving it as {arm.name!r}", file=sys.stderr)
+                if not quiet:
+                    print(f"ik-playground: {urdf} names its robot {taken!r}, a built-in "
+                          f"preset; serving it as {arm.name!r}", file=sys.stderr)
             if arm.name not in PRESETS or PRESETS[arm.name] is not arm:
                 register_arm(arm)
             self.urdf_paths[arm.name] = Path(urdf).resolve()

@@ -186,3 +186,18 @@ def test_the_shared_socket_names_a_taken_port():
         port = first.getsockname()[1]
         with pytest.raises(OSError):
             listen_socket("127.0.0.1", port).close()
+
+
+def test_a_helper_serves_the_urdf_arm_and_says_nothing_twice(tmp_path):
+    urdf = tmp_path / "desk3.urdf"
+    subprocess.run([sys.executable, "-m", "playground.cli", "export-urdf", "--arm", "desk3",
+                    "-o", str(urdf)], check=True, capture_output=True)
+    s = Served("--urdf", str(urdf))
+    try:
+        hold(s.proc.pid)                          # only the helper answers
+        with FakeBrowser(s.port) as b:
+            b.wait_readout(timeout=30)
+            assert b.element("arm").value == "desk3-urdf"
+    finally:
+        err = s.stop()
+    assert err.count("serving it as 'desk3-urdf'") == 1, err
