@@ -11,8 +11,9 @@ and that process owns the tab until it closes. Tabs share nothing but the arm, t
 and the tokens, which go to each helper process once, on its stdin. A mirror stays with one
 process (only one can own the serial port), so ``--mirror`` takes ``--processes 1``.
 
-A helper stops when told (SIGTERM, or Ctrl-C to the terminal's process group) and when its
-stdin closes: the first process died, however it died, and no helper outlives it.
+A helper (:mod:`.helper_process`) stops when told (SIGTERM, or Ctrl-C to the terminal's
+process group) and when its stdin closes: the first process died, however it died, and no
+helper outlives it.
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ class Helpers:
         try:
             for _ in range(n):
                 proc = subprocess.Popen(
-                    [sys.executable, "-m", "playground.app.processes", str(sock.fileno())],
+                    [sys.executable, "-m", "playground.app.helper_process", str(sock.fileno())],
                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                     pass_fds=(sock.fileno(),))
                 helpers.procs.append(proc)
@@ -162,44 +163,3 @@ class Helpers:
                 proc.wait()
             if proc.stdout is not None:
                 proc.stdout.close()
-
-
-def helper_main(fd: int) -> int:
-    """A helper process: read its :class:`HelperConfig` from stdin, serve the inherited
-    socket ``fd`` until SIGTERM/SIGINT or until stdin closes."""
-    from ..stop_signals import StopSignals
-    from .server import SWITCH_INTERVAL_S, Playground, warm_kernel_in_background
-    from .tokens import Tokens
-
-    config = HelperConfig.from_json(sys.stdin.readline())
-    ready_out, sys.stdout = sys.stdout, open(os.devnull, "w")  # viser's banner: once is enough
-    sock = socket.socket(fileno=fd)
-    sys.setswitchinterval(SWITCH_INTERVAL_S)
-    warm_kernel_in_background()
-    orphaned = threading.Event()
-
-    def watch_stdin() -> None:   # EOF: the first process is gone (or stopping us)
-        sys.stdin.read()
-        orphaned.set()
-
-    threading.Thread(target=watch_stdin, name="stdin-watch", daemon=True).start()
-    with StopSignals() as stop:
-        tokens = Tokens(*config.tokens) if config.tokens is not None else None
-        app = Playground(config.host, sock.getsockname()[1], config.arm_name, config.urdf,
-                         config.tip_link, allow_origins=config.allow_origins,
-                         require_token=config.require_token,
-                         package_roots=config.package_roots or None, lang=config.lang,
-                         listen_socket=sock, tokens=tokens, quiet=True)
-        try:
-            print(READY, file=ready_out, flush=True)
-            while not orphaned.is_set():
-                stop.sleep(0.2)
-        except KeyboardInterrupt:
-            pass
-        finally:
-            app.stop()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(helper_main(int(sys.argv[1])))
