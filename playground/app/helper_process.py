@@ -9,17 +9,20 @@ import sys
 import threading
 
 from ..stop_signals import StopSignals
+from .balance import BalancedSocket, TabCounts
 from .processes import READY, HelperConfig
 from .server import SWITCH_INTERVAL_S, Playground, warm_kernel_in_background
 from .tokens import Tokens
 
 
-def helper_main(fd: int) -> int:
+def helper_main(fd: int, counts_fd: int, slot: int, n: int) -> int:
     """A helper process: read its :class:`HelperConfig` from stdin, serve the inherited
-    socket ``fd`` until SIGTERM/SIGINT or until stdin closes."""
+    socket ``fd`` (its tabs counted in ``slot`` of the :class:`.balance.TabCounts` in
+    ``counts_fd``, for ``n`` processes) until SIGTERM/SIGINT or until stdin closes."""
     config = HelperConfig.from_json(sys.stdin.readline())
     ready_out, sys.stdout = sys.stdout, open(os.devnull, "w")  # viser's banner: once is enough
-    sock = socket.socket(fileno=fd)
+    counts = TabCounts(counts_fd, n, slot)
+    sock = BalancedSocket.wrap(socket.socket(fileno=fd), counts)
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     warm_kernel_in_background()
     orphaned = threading.Event()
@@ -35,7 +38,8 @@ def helper_main(fd: int) -> int:
                          config.tip_link, allow_origins=config.allow_origins,
                          require_token=config.require_token,
                          package_roots=config.package_roots or None, lang=config.lang,
-                         listen_socket=sock, tokens=tokens, quiet=True)
+                         listen_socket=sock, tokens=tokens, quiet=True,
+                         tab_counts=counts)
         try:
             print(READY, file=ready_out, flush=True)
             while not orphaned.is_set():
@@ -48,4 +52,4 @@ def helper_main(fd: int) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(helper_main(int(sys.argv[1])))
+    sys.exit(helper_main(*(int(a) for a in sys.argv[1:5])))

@@ -28,6 +28,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 from ..kinematics.errors import InvalidInput
+from .balance import TabCounts
 
 READY = "ik-playground-helper: ready"
 START_TIMEOUT_S = 120.0   # a helper's start: imports, the URDF check, viser (a few s here)
@@ -93,21 +94,25 @@ def listen_socket(host: str, port: int) -> socket.socket:
 class Helpers:
     """The helper processes serving the first process's socket alongside it."""
 
-    def __init__(self, procs: list[subprocess.Popen]):
+    def __init__(self, procs: list[subprocess.Popen], counts: TabCounts):
         self.procs = procs
+        self.counts = counts
         self._said: set[int] = set()
 
     @classmethod
-    def start(cls, config: HelperConfig, sock: socket.socket, n: int) -> Helpers:
-        """Start ``n`` helpers on ``sock`` and wait until each serves (or raise, naming why,
-        with every one started stopped again)."""
-        helpers = cls([])
+    def start(cls, config: HelperConfig, sock: socket.socket, n: int,
+              counts: TabCounts) -> Helpers:
+        """Start ``n`` helpers on ``sock`` (helper i keeping its tabs in slot i of ``counts``)
+        and wait until each serves (or raise, naming why, with every one started stopped
+        again)."""
+        helpers = cls([], counts)
         try:
-            for _ in range(n):
+            for slot in range(1, n + 1):
                 proc = subprocess.Popen(
-                    [sys.executable, "-m", "playground.app.helper_process", str(sock.fileno())],
+                    [sys.executable, "-m", "playground.app.helper_process", str(sock.fileno()),
+                     str(counts.fd), str(slot), str(counts.n)],
                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                    pass_fds=(sock.fileno(),))
+                    pass_fds=(sock.fileno(), counts.fd))
                 helpers.procs.append(proc)
                 proc.stdin.write(config.to_json() + "\n")
                 proc.stdin.flush()
@@ -140,6 +145,7 @@ class Helpers:
             status = proc.poll()
             if status is not None and i not in self._said:
                 self._said.add(i)
+                self.counts.retire(i - 1)     # no more tabs are left to it
                 lines.append(f"ik-playground: process {i} of {len(self.procs) + 1} exited with "
                              f"status {status}; its tabs were closed, the other processes go "
                              f"on serving")

@@ -110,7 +110,7 @@ class Playground:
                  require_token: bool | None = None,
                  package_roots: dict[str, str] | None = None, lang: str = "en",
                  listen_socket: socket.socket | None = None, tokens: Tokens | None = None,
-                 quiet: bool = False):
+                 quiet: bool = False, tab_counts=None):
         """``package_roots``: where ``package://NAME/…`` meshes of ``urdf`` live (NAME → folder);
         ``allow_origins``: origins accepted besides the page's own (``--allow-origin``);
         ``require_token``: ask every page and websocket for the join token, and only
@@ -118,7 +118,8 @@ class Playground:
         ``listen_socket``: serve on this bound socket (shared by the processes of
         ``serve --processes``) instead of binding ``host``:``port``; ``tokens``: the tokens to
         ask for (the first process's), instead of new ones; ``quiet``: say nothing at
-        start-up (a helper process: the first one has said it)."""
+        start-up (a helper process: the first one has said it); ``tab_counts``: the
+        :class:`.balance.TabCounts` this process keeps its number of open tabs in."""
         # viser fails on its own thread for a bad port, and the server then never starts.
         if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
             raise InvalidInput(f"port must be 1 to 65535 (or 0 for any free port), got {port!r}")
@@ -189,6 +190,7 @@ class Playground:
         self.worker = Worker()
         self.clock = ControlClock()   # control mode's ticks, every tab's, at their own rates
         self.sessions: dict[int, Session] = {}
+        self.tab_counts = tab_counts
         self._gone: set[int] = set()  # tabs that closed while their session was being built
         self._lock = threading.Lock()
         self.server.on_client_connect(self._refuse_uploads)   # first, on the event loop
@@ -239,6 +241,8 @@ class Playground:
             self._gone.discard(client.client_id)
             if not gone:
                 self.sessions[client.client_id] = session
+                if self.tab_counts is not None:
+                    self.tab_counts.add(+1)
                 if self.mirror_hub is not None:
                     self.mirror_hub.attach(session)
                 self.worker.notify(session)
@@ -250,6 +254,8 @@ class Playground:
             session = self.sessions.pop(client.client_id, None)
             if session is None:  # still being built: _connect drops it when done
                 self._gone.add(client.client_id)
+            elif self.tab_counts is not None:
+                self.tab_counts.add(-1)
         if session is not None:
             self._forget(session)
 
@@ -345,13 +351,15 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
     the port, each tab in one of them (see :mod:`.processes`)."""
     from ..hardware.commands import stop_report
     from ..stop_signals import StopSignals
+    from .balance import BalancedSocket, TabCounts
     from .processes import HelperConfig, Helpers, check_processes, listen_socket
 
     check_processes(processes, mirror)
-    sock = None
+    sock = counts = None
     if processes > 1:
         check_host(host, port)
-        sock = listen_socket(host, port)
+        counts = TabCounts.create(processes)
+        sock = BalancedSocket.wrap(listen_socket(host, port), counts)
 
     # The solver thread and viser's event loop share the GIL. Python hands it over every 5 ms
     # by default, so a drag event could wait that long just to be read; 1 ms keeps a busy
@@ -362,7 +370,8 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
     with StopSignals() as stop:  # a signal is acted on in stop.sleep(), never mid-call
         app = Playground(host, port, arm_name, urdf, tip_link, mirror, calibration, mirror_device,
                          allow_origins=allow_origins, require_token=require_token,
-                         package_roots=package_roots, lang=lang, listen_socket=sock)
+                         package_roots=package_roots, lang=lang, listen_socket=sock,
+                         tab_counts=counts)
         try:  # from here on, a stop (Ctrl-C, SIGTERM) at any point still runs app.stop()
             if sock is not None:   # before the address is printed: every process serves
                 tokens = app.tokens
@@ -370,7 +379,7 @@ def serve(host: str = "127.0.0.1", port: int = 8080, arm_name: str = "planar2",
                     host, arm_name, urdf, tip_link,
                     tuple(allow_origins), tokens is not None,
                     (tokens.join, tokens.operator) if tokens is not None else None,
-                    dict(package_roots or {}), lang), sock, processes - 1)
+                    dict(package_roots or {}), lang), sock, processes - 1, counts)
             if not is_loopback(host):  # once it is bound: a host that fails gets one line
                 print(f"ik-playground: WARNING: binding {host}: anyone who can reach port "
                       f"{app.port} with the join token can steer an arm in the browser. There is "

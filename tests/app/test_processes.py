@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from playground.app.balance import DEFER_S, GONE, BalancedSocket, TabCounts
 from playground.app.processes import HelperConfig, check_processes, listen_socket
 from playground.app.tokens import cookie_name
 from playground.kinematics.errors import InvalidInput
@@ -201,3 +203,95 @@ def test_a_helper_serves_the_urdf_arm_and_says_nothing_twice(tmp_path):
     finally:
         err = s.stop()
     assert err.count("serving it as 'desk3-urdf'") == 1, err
+
+
+def tabs_held(pids: list[int], port: int) -> list[int]:
+    """Established websockets on ``port`` held by each process (by their socket inodes)."""
+    inodes = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            f = line.split()
+            if int(f[1].rsplit(":", 1)[1], 16) == port and f[3] == "01":
+                inodes.add(f[9])
+    held = []
+    for pid in pids:
+        links = []
+        for fd in Path(f"/proc/{pid}/fd").iterdir():
+            try:
+                links.append(os.readlink(fd))
+            except OSError:
+                pass
+        held.append(sum(link[8:-1] in inodes for link in links if link.startswith("socket:[")))
+    return held
+
+
+def test_tabs_opened_one_after_another_split_evenly(served):
+    browsers = []
+    try:
+        for _ in range(6):
+            b = FakeBrowser(served.port)
+            browsers.append(b)
+            b.wait_readout(timeout=30)
+        assert tabs_held([served.proc.pid, served.helper], served.port) == [3, 3]
+        for b in browsers[:3]:
+            b.close()
+        browsers = browsers[3:]
+        for _ in range(3):                        # refilled where tabs closed
+            b = FakeBrowser(served.port)
+            browsers.append(b)
+            b.wait_readout(timeout=30)
+        assert tabs_held([served.proc.pid, served.helper], served.port) == [3, 3]
+    finally:
+        for b in browsers:
+            b.close()
+
+
+def test_the_tab_counts_say_who_is_fuller():
+    counts = TabCounts.create(3)
+    other = TabCounts(counts.fd, 3, 1)
+    assert counts.counts() == [0, 0, 0] and not counts.fuller_than_another()
+    counts.add(+1)
+    assert other.counts() == [1, 0, 0]           # the same memory, seen from another slot
+    assert counts.fuller_than_another() and not other.fuller_than_another()
+    other.add(+1)
+    TabCounts(counts.fd, 3, 2).add(+1)
+    assert not counts.fuller_than_another()
+    counts.retire(2)
+    counts.add(-1)
+    assert counts.counts() == [0, 1, GONE] and other.fuller_than_another()
+    os.close(counts.fd)
+
+
+def test_a_fuller_process_leaves_a_connection_then_takes_it_if_nobody_does():
+    counts = TabCounts.create(2)
+    counts.add(+1)                                # this process is fuller than slot 1
+    sock = BalancedSocket.wrap(listen_socket("127.0.0.1", 0), counts)
+    sock.setblocking(False)
+    client = socket.create_connection(sock.getsockname(), timeout=5)
+    try:
+        start = time.monotonic()
+        with pytest.raises(BlockingIOError):
+            sock.accept()
+        while True:                               # as the event loop asks, again and again
+            try:
+                conn, _ = sock.accept()
+                break
+            except BlockingIOError:
+                time.sleep(0.001)
+        assert time.monotonic() - start >= DEFER_S
+        conn.close()
+        counts.add(-1)                            # now as empty as the other: no waiting
+        client2 = socket.create_connection(sock.getsockname(), timeout=5)
+        deadline = time.monotonic() + 5
+        while True:
+            try:
+                conn, _ = sock.accept()
+                break
+            except BlockingIOError:
+                assert time.monotonic() < deadline
+        conn.close()
+        client2.close()
+    finally:
+        client.close()
+        sock.close()
+        os.close(counts.fd)
