@@ -7,6 +7,7 @@ shown as ∞, never as NaN. κ is highlighted from :data:`KAPPA_SINGULAR` up.
 
 from __future__ import annotations
 
+import functools
 import html
 import math
 from collections.abc import Callable
@@ -82,9 +83,9 @@ def readout_html(r: Readout, tr: Callable[[str], str] = str) -> str:
     rows: list[tuple[str, str, str, bool | str]] = []  # (id, label, value, highlight)
     rows.append(("target", tr("target"), "(" + ", ".join(fmt(v, ".4f") for v in r.target_m) + ") m",
                  False))
-    for name, q in zip(r.joint_names, np.degrees(res.q)):
+    for name, q in zip(r.joint_names, np.degrees(res.q).tolist()):
         rows.append((f"q-{name}", name, f"{fmt(q, '8.3f')}°", False))
-    for i, s in enumerate(m.sigma):
+    for i, s in enumerate(m.sigma.tolist()):
         rows.append((f"sigma{i + 1}", f"σ{i + 1}", fmt(s, ".6f"), False))
     rows.append(("kappa", tr("κ = σ1/σmin"), fmt(m.condition, ".1f"),
                  m.singular or m.condition >= KAPPA_SINGULAR))
@@ -104,14 +105,19 @@ def readout_html(r: Readout, tr: Callable[[str], str] = str) -> str:
     if r.drift_mm is not None:
         rows.append(("drift", tr("tip drift (self-motion)"), f"{fmt(r.drift_mm, '.6f')} mm", False))
     rows.append(("time", tr("solve time"), f"{fmt(r.solve_ms, '.2f')} ms", False))
-    cells = "".join(
-        f'<tr><td style="padding:1px 8px 1px 0;color:#555">{html.escape(label)}</td>'
-        f'<td id="ro-{rid}" style="font-family:monospace;text-align:right;'
-        f'{_HIGHLIGHT.get(hi, "")}">'
-        f"{html.escape(value)}</td></tr>"
-        for rid, label, value, hi in rows)
+    cells = "".join(_row_start(rid, label, hi) + html.escape(value) + "</td></tr>"
+                    for rid, label, value, hi in rows)
     color = "#92400e" if reachable_miss else "#991b1b" if bad else "#166534"
     message = (f'<div id="ro-message" style="margin-top:4px;color:{color}">'
                f"{html.escape(translate_message(res.message, tr))}</div>")
     return (f'<div id="readouts" style="font-size:0.85em"><table style="width:100%">{cells}'
             f"</table>{message}</div>")
+
+
+@functools.lru_cache(maxsize=1024)
+def _row_start(rid: str, label: str, highlight: bool | str) -> str:
+    """A row's label cell and the opening of its value cell: the same for every solve of an
+    arm, so built once (the readout is redrawn on every drag of every tab)."""
+    return (f'<tr><td style="padding:1px 8px 1px 0;color:#555">{html.escape(label)}</td>'
+            f'<td id="ro-{rid}" style="font-family:monospace;text-align:right;'
+            f'{_HIGHLIGHT.get(highlight, "")}">')
