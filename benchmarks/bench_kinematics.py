@@ -5,6 +5,7 @@ against the project's target for it. Usage:
 
     python benchmarks/bench_kinematics.py [--n 10000] [--seed 1] [--arm all] [--json FILE]
     python benchmarks/bench_kinematics.py --linalg   # the kernel's SVD against LAPACK's
+    python benchmarks/bench_kinematics.py --costs    # only the fixed-cost and metrics lines
 
 ``--linalg`` times, inside compiled code, the kernel's hand-written SVD (one-sided Jacobi)
 and Cholesky solve against ``np.linalg.svd`` (numba binds it to scipy's LAPACK; scipy must
@@ -84,9 +85,17 @@ def linalg_comparison(runs: int = 7, reps: int = 20_000) -> None:
                   f"p99 {np.percentile(times, 99):5.2f} µs per call ({runs} runs of {reps:,})")
 
 
+def _median_p99(times) -> str:
+    import numpy as np
+
+    return (f"median {np.median(times) * 1e6:6.1f} µs, "
+            f"p99 {np.percentile(times, 99) * 1e6:6.1f} µs")
+
+
 def fixed_cost(n: int = 2000) -> None:
     """Median and p99 µs of a solve that takes no step: solve() from the exact answer of each
-    of ``n`` random targets (validation, reach check, one error evaluation, the result)."""
+    of ``n`` random targets (validation, reach check, one error evaluation, the result), without
+    and with ``history=True`` (the app asks for it on every numeric solve)."""
     import time
 
     import numpy as np
@@ -100,16 +109,39 @@ def fixed_cost(n: int = 2000) -> None:
         arm = get_arm(name)
         q = arm.random_q(np.random.default_rng(2), n)
         T = fk_pose(arm, q)
-        times = np.empty(n)
+        times = np.empty((2, n))
         for i in range(n):
             R = T[i, :3, :3] if arm.task == "pose" else None
             p = T[i, : arm.position_dim, 3]
+            for h in (0, 1):
+                t = time.perf_counter()
+                r = solve(arm, p, R, q0=q[i], history=bool(h))
+                times[h, i] = time.perf_counter() - t
+                assert r.iterations == 0, r.message
+        print(f"  {name:<8} {_median_p99(times[0])}; history=True {_median_p99(times[1])}")
+
+
+def metrics_cost(n: int = 2000) -> None:
+    """Median and p99 µs of ``metrics(arm, q)`` for one pose (the server calls it on every
+    drag), over ``n`` random poses within the limits."""
+    import time
+
+    import numpy as np
+
+    from playground.kinematics.arm import get_arm
+    from playground.kinematics.metrics import metrics
+
+    print(f"metrics(arm, q), one pose (n = {n}):")
+    for name in bench.ALL_ARMS:
+        arm = get_arm(name)
+        qs = arm.random_q(np.random.default_rng(3), n)
+        metrics(arm, qs[0])
+        times = np.empty(n)
+        for i, q in enumerate(qs):
             t = time.perf_counter()
-            r = solve(arm, p, R, q0=q[i])
+            metrics(arm, q)
             times[i] = time.perf_counter() - t
-            assert r.iterations == 0, r.message
-        print(f"  {name:<8} median {np.median(times) * 1e6:6.1f} µs, "
-              f"p99 {np.percentile(times, 99) * 1e6:6.1f} µs")
+        print(f"  {name:<8} {_median_p99(times)}")
 
 
 def main() -> None:
@@ -120,6 +152,8 @@ def main() -> None:
     ap.add_argument("--json", help="also write the rows to this file")
     ap.add_argument("--linalg", action="store_true",
                     help="only compare the kernel's SVD with LAPACK's (needs scipy)")
+    ap.add_argument("--costs", action="store_true",
+                    help="only the fixed-cost and metrics lines, not the table")
     args = ap.parse_args()
     if args.linalg:
         linalg_comparison()
@@ -129,6 +163,9 @@ def main() -> None:
           f"python {platform.python_version()}, n = {args.n}, seed = {args.seed}, "
           f"load average {os.getloadavg()[0]:.1f}")
     fixed_cost(min(args.n, 2000))
+    metrics_cost(min(args.n, 2000))
+    if args.costs:
+        return
     rows = bench.run(arms, args.n, args.seed)
     print(bench.format_rows(rows))
     print()

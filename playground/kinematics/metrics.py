@@ -25,8 +25,9 @@ import numpy as np
 from .arm import TASKS, Arm
 from .errors import InvalidInput
 from .fk import check_finite, check_positive, check_q
-from .jacobian import position_jacobian
-from .kernel import full_jacobian_one
+from .jacobian import full_jacobian, position_jacobian
+from .kernel import arm_data, compiled
+from .records import quick_init
 
 _EPS = float(np.finfo(float).eps)
 
@@ -104,6 +105,7 @@ def step_speed_deg_s(dq_rad: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.degrees(np.linalg.norm(dq_rad, axis=-1)) * rate_hz
 
 
+@quick_init
 @dataclass(frozen=True)
 class Metrics:
     """Conditioning of one pose.
@@ -155,27 +157,24 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
     task = task or arm.task
     if task not in TASKS:
         raise InvalidInput(f"unknown task {task!r}; expected one of {', '.join(TASKS)}")
-    full = full_jacobian_one(arm, q)   # the scalar kernel: one pose, no batching overhead
-    jp = full[: arm.position_dim]
-    J = full if task == "pose" else jp
-    m, n = J.shape
-    if jp.shape[0] == 2 and n >= 2:
-        u, psig = _two_row_svd(jp)
-    else:
-        u, psig, _ = np.linalg.svd(jp)
-    sigma = psig if J is jp else singular_values(J)
+    pose = task == "pose"
+    if arm.position_dim <= arm.dof:
+        sigma, psig, u, det = conditioning_one(arm, q, pose)
+    else:   # fewer joints than position rows: U is completed by LAPACK's full SVD
+        sigma, psig, u, det = conditioning_numpy(arm, q, pose)
+    m, n = (6 if pose else arm.position_dim), arm.dof
     s_max, s_min = float(sigma[0]), float(sigma[-1])
     condition = math.inf if s_min <= max(m, n) * SINGULAR_RTOL * s_max else s_max / s_min
     p_max, p_min = float(psig[0]), float(psig[-1])
-    p_tol = max(jp.shape) * SINGULAR_RTOL * p_max   # singular_tolerance, in floats
+    p_tol = max(arm.position_dim, n) * SINGULAR_RTOL * p_max   # singular_tolerance, in floats
     # A position direction with no singular value at all (rows > cols) is unreachable too.
-    worst = math.inf if (p_min <= p_tol or jp.shape[0] > n) else math.degrees(1e-3 / p_min)
+    worst = math.inf if (p_min <= p_tol or arm.position_dim > n) else math.degrees(1e-3 / p_min)
     best = math.inf if p_max <= p_tol else math.degrees(1e-3 / p_max)
     return Metrics(
         sigma=sigma,
         condition=condition,
         manipulability=0.0 if m > n else math.prod(sigma.tolist()),
-        det=_det(J) if m == n else None,
+        det=det,
         position_sigma=psig,
         ellipsoid_axes=u,
         deg_per_mm_worst=worst,
@@ -187,39 +186,28 @@ def metrics(arm: Arm, q, *, step_mm: float = 1.0, rate_hz: float = 100.0,
     )
 
 
-def _det(J: np.ndarray) -> float:
-    """det J of a square Jacobian; the 2x2 one directly."""
-    if J.shape == (2, 2):
-        (a, b), (c, d) = J.tolist()
-        return a * d - b * c
-    return float(np.linalg.det(J))
+def conditioning_one(arm: Arm, q: np.ndarray, pose: bool) -> tuple:
+    """``(σ of the task Jacobian, σ of its position rows, their U, det J or None)`` of one
+    configuration, by one compiled call (:mod:`.kernel.conditioning`; needs as many joints
+    as position rows). :func:`conditioning_numpy` is the same in numpy; tests hold the two
+    together."""
+    a = arm_data(arm)
+    n, rows = arm.dof, a.rows
+    sigma, psig, u = np.empty(min(6 if pose else rows, n)), np.empty(rows), np.empty((rows, rows))
+    det = compiled().conditioning.conditioning(a.origins, a.axes, a.tool, q, rows, pose,
+                                                sigma, psig, u)
+    return sigma, psig, u, (None if math.isnan(det) else det)
 
 
-def two_row_svd(r0, r1) -> tuple[float, float, float, float]:
-    """``(σ1, σ2, cos t, sin t)`` of the 2-row matrix ``[r0; r1]`` in closed form, in floats.
-
-    With ``J Jᵀ = [[a, b], [b, c]]``: ``σ1² = (a + c)/2 + √(((a − c)/2)² + b²)``, and
-    ``σ1·σ2 = √det(J Jᵀ) = √(Σ_{i<j} M_ij²)`` over the 2x2 minors ``M_ij`` (Cauchy–Binet), so
-    ``σ2 = √(Σ M_ij²) / σ1`` keeps its accuracy at a singularity, where ``σ1² − σ2²``
-    would cancel. The left singular vectors are ``(cos t, sin t)`` and ``(−sin t, cos t)``
-    with ``t = ½·atan2(2b, a − c)``. Used for planar arms, with no LAPACK call per update.
-    """
-    a = math.fsum([x * x for x in r0])
-    c = math.fsum([y * y for y in r1])
-    b = math.fsum([x * y for x, y in zip(r0, r1)])
-    n = len(r0)
-    minors2 = math.fsum([(r0[i] * r1[j] - r0[j] * r1[i]) ** 2
-                         for i in range(n) for j in range(i + 1, n)])
-    s1 = math.sqrt(0.5 * (a + c) + math.hypot(0.5 * (a - c), b))
-    s2 = math.sqrt(minors2) / s1 if s1 > 0 else 0.0
-    t = 0.5 * math.atan2(b, 0.5 * (a - c))
-    return s1, min(s2, s1), math.cos(t), math.sin(t)
-
-
-def _two_row_svd(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(U, σ)`` of a 2-row Jacobian, from :func:`two_row_svd`."""
-    s1, s2, ct, st = two_row_svd(*J.tolist())
-    return np.array([[ct, -st], [st, ct]]), np.array([s1, s2])
+def conditioning_numpy(arm: Arm, q: np.ndarray, pose: bool) -> tuple:
+    """:func:`conditioning_one` by numpy's Jacobian and LAPACK (any shape of J)."""
+    full = full_jacobian(arm, q)
+    jp = full[: arm.position_dim]
+    J = full if pose else jp
+    u, psig, _ = np.linalg.svd(jp)
+    sigma = psig if J is jp else singular_values(J)
+    m, n = J.shape
+    return sigma, psig, u, (float(np.linalg.det(J)) if m == n else None)
 
 
 def metric_map(arm: Arm, q: np.ndarray, which: str = "manipulability") -> np.ndarray:

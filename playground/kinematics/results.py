@@ -9,8 +9,10 @@ import numpy as np
 
 from .errors import NotConverged, UnreachableTarget
 from .options import Status
+from .records import quick_init
 
 
+@quick_init
 @dataclass(frozen=True)
 class Iterate:
     """One iteration of a numeric solve, as recorded in ``IKResult.history``."""
@@ -29,6 +31,7 @@ class Iterate:
         return float(np.linalg.svd(np.array(self.jacobian, dtype=float), compute_uv=False)[-1])
 
 
+@quick_init
 @dataclass(frozen=True)
 class IKResult:
     """The outcome of a solve. ``status`` says whether ``q`` is an answer; nothing is silent."""
@@ -59,6 +62,7 @@ class IKResult:
         return self
 
 
+@quick_init
 @dataclass(frozen=True)
 class BatchResult:
     """Batched numeric solve: one row per target."""

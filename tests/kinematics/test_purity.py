@@ -19,7 +19,7 @@ SUBMODULES = sorted(
     for p in CORE_DIR.rglob("*.py")
     if p.name != "__main__.py" and p.relative_to(CORE_DIR) != Path("__init__.py"))
 COMPILED = ("kernel.chain", "kernel.linalg", "kernel.step", "kernel.loop", "kernel.tick",
-            "kernel.closed")
+            "kernel.closed", "kernel.conditioning")
 FORBIDDEN = ("viser", "serial", "playground.app", "playground.hardware")
 
 

@@ -2,7 +2,8 @@
 once and called by the single and the batched solve alike.
 
 Importing this package is cheap: numba and the compiled modules (:mod:`.chain`,
-:mod:`.linalg`, :mod:`.step`, :mod:`.loop`, :mod:`.tick`, :mod:`.closed`) load on the first call
+:mod:`.linalg`, :mod:`.step`, :mod:`.loop`, :mod:`.tick`, :mod:`.closed`,
+:mod:`.conditioning`) load on the first call
 that needs them
 (:func:`compiled`), so ``ik-playground --help``, ``arms`` and argument errors never pay for
 them. Each compiled function is cached on disk (``@njit(cache=True)``, in ``__pycache__``
@@ -71,7 +72,8 @@ def seed_data(arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return hit[1]
 
 
-_SOURCES = ("linalg.py", "chain.py", "step.py", "loop.py", "tick.py", "closed.py")
+_SOURCES = ("linalg.py", "chain.py", "step.py", "loop.py", "tick.py", "closed.py",
+            "conditioning.py")
 
 
 def _drop_stale_cache() -> None:
@@ -104,10 +106,10 @@ class _Compiled:
 
     def __init__(self):
         _drop_stale_cache()
-        from . import chain, closed, linalg, loop, step, tick
+        from . import chain, closed, conditioning, linalg, loop, step, tick
 
         self.chain, self.linalg, self.loop, self.step = chain, linalg, loop, step
-        self.tick, self.closed = tick, closed
+        self.tick, self.closed, self.conditioning = tick, closed, conditioning
 
 
 _COMPILED: list[_Compiled] = []
