@@ -7,6 +7,7 @@ from seed poses. A batch is a loop over the same compiled single solve.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -25,54 +26,86 @@ _OBJECTIVE_KINDS = {kind: i for i, kind in enumerate(NullSpaceObjective.KINDS)}
 
 
 _ARGS: dict[int, tuple] = {}
+_NO_OBJECTIVE = np.array([-1.0, 0.0, 0.0, 0.0, 0.0])
+_BUFFERS = threading.local()
 
 
 def _arm_args(arm: Arm) -> tuple:
-    """``(arm, the arm's arrays as the kernel takes them, the seed table, empty history
-    buffers by task rows)``, built once per arm object: a solve's fixed cost counts."""
+    """``(arm, the arm packed as the kernel's solve_one takes it, the seed table packed,
+    empty history buffers by task rows)``, built once per arm object: a solve's fixed cost
+    counts, and numba's dispatch costs per argument."""
     hit = _ARGS.get(id(arm))
     if hit is None or hit[0] is not arm:
         a = arm_data(arm)
-        hit = (arm, (a.origins, a.axes, a.tool, a.lo, a.hi, a.wrap, a.rows), seed_data(arm),
-               a.no_history)
+        shells = []
+        for shell in (arm.reach, arm.wrist_reach or arm.reach):
+            center = [float(c) for c in shell.center_m] + [0.0] * (3 - len(shell.center_m))
+            shells += center + [float(shell.inner_m), float(shell.outer_m)]
+        pack = np.concatenate([[arm.dof, a.rows], shells, a.origins.ravel(), a.axes.ravel(),
+                               a.tool.ravel(), a.lo, a.hi, a.wrap.astype(float)])
+        assert pack.shape[0] == compiled().loop.HEADER + arm.dof * 22 + 16
+        sq, sp, sR = seed_data(arm)
+        seeds = np.concatenate([sq.ravel(), sp.ravel(), sR.ravel()])
+        for x in (pack, seeds):
+            x.setflags(write=False)
+        hit = (arm, pack, seeds, a.no_history)
         _ARGS[id(arm)] = hit
     return hit
 
 
-def _solve_compiled(arm: Arm, p_goal, R, q_start, opts: SolverOptions, objective, record):
-    """The compiled solve with restarts; ``(q, converged, iterations, err_p, err_o, why,
-    starts, history, crawl)``, ``crawl`` = (σ_min, error ratio, iterations it would need) of
-    a best start that ended crawling, else None."""
+def _history_buffers(arm: Arm, S: int, K: int, m: int) -> tuple:
+    """Buffers for ``S`` starts of up to ``K`` iterates, kept per thread and reused (the
+    history is copied out of them before the solve returns)."""
+    key = (id(arm), S, K, m)
+    cached = getattr(_BUFFERS, "hit", None)
+    if cached is None or cached[0] != key:
+        n = arm.dof
+        cached = (key, (np.empty((S, K, n)), np.empty((S, K, 4)), np.empty((S, K, m, n))))
+        _BUFFERS.hit = cached
+    return cached[1]
+
+
+def _solve_compiled(arm: Arm, p_goal, R, q_start, opts: SolverOptions, objective, record,
+                    checked: bool = True):
+    """The compiled solve with restarts; ``(q, converged, within the limits, iterations,
+    err_p, err_o, why, starts, history, crawl)``, ``crawl`` = (σ_min, error ratio,
+    iterations it would need) of a best start that ended crawling, else None. Unless
+    ``checked``, the kernel first checks the rotation and the reach itself, and None means
+    it left the target to :func:`check_target` and :func:`closest_target`."""
     k = compiled().loop
-    _, chain, (sq, sp, sR), no_history = _arm_args(arm)
+    _, pack, seeds, no_history = _arm_args(arm)
     pose = R is not None
-    n, m = arm.dof, chain[6] + (3 if pose else 0)
+    n, m = arm.dof, (3 if pose else 0) + (2 if arm.task == "xy" else 3)
     if objective is not None and n > m:
-        kind, gain = _OBJECTIVE_KINDS[objective.kind], float(objective.gain)
-        point = np.zeros(3)
         ob = np.asarray(objective.obstacle_m, dtype=float)
-        point[: ob.shape[-1]] = ob
+        obj = np.zeros(5)
+        obj[0], obj[1] = _OBJECTIVE_KINDS[objective.kind], float(objective.gain)
+        obj[2: 2 + ob.shape[-1]] = ob
     else:
-        kind, gain, point = -1, 0.0, _NO_POINT
+        obj = _NO_OBJECTIVE
     of, oi = opts.packed
     if record:
-        S, K = opts.restarts + 1, opts.max_iter + 1
-        hq, hf, hJ = np.empty((S, K, n)), np.empty((S, K, 4)), np.empty((S, K, m, n))
+        hq, hf, hJ = _history_buffers(arm, opts.restarts + 1, opts.max_iter + 1, m)
     else:   # never written: the compiled loop records nothing
         hq, hf, hJ = no_history[m]
-    q, conv, total, err_p, err_o, why, tried, best, last, crawl = k.solve(
-        *chain, pose, np.ascontiguousarray(p_goal, dtype=float),
+    flags = (k.POSE if pose else 0) | (k.RECORD if record else 0) | (k.CHECKED if checked else 0)
+    code, within, q, conv, total, err_p, err_o, why, tried, best, last, crawl = k.solve_one(
+        pack, seeds, flags, p_goal if p_goal.flags.c_contiguous else np.ascontiguousarray(p_goal),
         _NO_ROTATION if R is None else np.ascontiguousarray(R, dtype=float),
-        np.ascontiguousarray(q_start, dtype=float), of, oi, kind, gain, point, sq, sp, sR,
-        record, hq, hf, hJ)
+        q_start if q_start.flags.c_contiguous else np.ascontiguousarray(q_start),
+        of, oi, obj, hq, hf, hJ)
+    if code != k.SOLVED:
+        return None
     hist = []
     if record:
-        hist = [Iterate(hq[best, i].copy(), *hf[best, i].tolist(), hJ[best, i].tolist())
-                for i in range(last + 1)]
+        qs = hq[best, : last + 1].copy()
+        figures = hf[best, : last + 1].tolist()
+        jacobians = hJ[best, : last + 1].tolist()
+        hist = [Iterate(qs[i], *figures[i], jacobians[i]) for i in range(last + 1)]
     crawled = None
     if why == k.CRAWLING:
         crawled = (float(crawl[0]), float(crawl[1]), int(last + math.ceil(crawl[2])))
-    return q, conv, total, err_p, err_o, k.WHY[why], tried, hist, crawled
+    return q, conv, within, total, err_p, err_o, k.WHY[why], tried, hist, crawled
 
 
 def crawl_message(lam: float, sigma_min: float, need: int) -> str:
@@ -83,19 +116,19 @@ def crawl_message(lam: float, sigma_min: float, need: int) -> str:
 
 
 def _finish(arm: Arm, q, converged, err_p, err_o, iters, opts, stand_in_msg,
-            why: str, starts: int = 1, crawl=None) -> tuple:
+            why: str, starts: int = 1, crawl=None, within: bool | None = None) -> tuple:
     """(status, message). ``iters`` is the total over all ``starts``; ``why`` says how the
     attempt whose ``q`` is reported (the best one) ended: converged, cap, stalled, pinned or
-    crawling (then ``crawl`` = (σ_min, error ratio, iterations it would need))."""
+    crawling (then ``crawl`` = (σ_min, error ratio, iterations it would need)). ``within``:
+    whether ``q`` is within the limits, if known."""
     if stand_in_msg is not None:
         return Status.UNREACHABLE, stand_in_msg
-    ql = q.tolist()
-    if converged and arm.within_limits_one(ql):
+    if converged and (arm.within_limits_one(q.tolist()) if within is None else within):
         return Status.CONVERGED, (f"converged in {_iterations(iters)}, error "
                                   f"{err_p * 1000:.3g} mm" + (f", {math.degrees(err_o):.3g}°"
                                                              if err_o else ""))
     at_limit = any(abs(v - a) < 1e-9 or abs(v - b) < 1e-9
-                   for v, a, b in zip(ql, arm.lower_floats_rad, arm.upper_floats_rad))
+                   for v, a, b in zip(q.tolist(), arm.lower_floats_rad, arm.upper_floats_rad))
     cap = f"hit the cap of {opts.max_iter} iteration" + ("s" if opts.max_iter != 1 else "")
     how = {"cap": cap, "pinned": "was held"}.get(why, "stopped improving")
     if at_limit:
@@ -137,22 +170,28 @@ def solve_numeric(arm: Arm, position, rotation=None, q0=None,
     ``unreachable`` with the miss distance in the message.
     """
     opts = options or SolverOptions()
-    p, R, task = check_target(arm, position, rotation)
+    p, R, _ = check_target(arm, position, rotation, proper=False)   # the kernel checks R
     if p.ndim != 1:
         raise InvalidInput(f"solve_numeric takes one target; got shape {p.shape} "
                            f"(use solve_numeric_batch)")
+    if R is not None and R.ndim != 2:
+        raise InvalidInput(f"solve_numeric takes one target: one rotation of shape (3, 3), "
+                           f"got {R.shape} (use solve_numeric_batch)")
     q_start = arm.home if q0 is None else check_q(arm, q0)
     if q_start.ndim != 1:
         raise InvalidInput(f"q0 must be one pose of {arm.dof} angles, got shape {q_start.shape}")
-    p_goal, stand_in = closest_target(arm, p, R)
-
-    q, converged, total, err_p, err_o, why, tried, hist, crawl = _solve_compiled(
-        arm, p_goal, R, q_start, opts, objective, history)
+    stand_in = None
+    solved = _solve_compiled(arm, p, R, q_start, opts, objective, history, checked=False)
+    if solved is None:   # an improper rotation (raised here) or a target near the shell
+        check_target(arm, position, rotation)
+        p_goal, stand_in = closest_target(arm, p, R)
+        solved = _solve_compiled(arm, p_goal, R, q_start, opts, objective, history)
+    q, converged, within, total, err_p, err_o, why, tried, hist, crawl = solved
     if stand_in is not None:
         # Report the error to the target the user asked for, not the stand-in.
         err_p, err_o = tool_error(arm, q, p, R)
     status, msg = _finish(arm, q, converged, err_p, err_o, total, opts, stand_in, why=why,
-                          starts=tried, crawl=crawl)
+                          starts=tried, crawl=crawl, within=within)
     return IKResult(status=status, q=q, iterations=total, error_m=err_p, error_rad=err_o,
                     message=msg, solver=opts.solver,
                     history=tuple(hist) if history else None, target_m=p)

@@ -14,7 +14,11 @@ from .kernel import chain_one, compiled, rotation_error_one
 from .workspace import reach_of, safe_norm, unreachable_message, wrist_reach_of
 
 
-def check_target(arm: Arm, position, rotation) -> tuple[np.ndarray, np.ndarray | None, str]:
+def check_target(arm: Arm, position, rotation, *,
+                 proper: bool = True) -> tuple[np.ndarray, np.ndarray | None, str]:
+    """``(position, rotation or None, task)`` as float arrays, checked: finite, the shapes
+    the arm takes, and (unless ``proper`` is False: the caller checks it) the rotation
+    proper, ``|RRᵀ − I| ≤ 1e-6`` and ``det R ≥ 0``."""
     pd = arm.position_dim
     p = check_finite("target", position, f"{pd} coordinates in m for {arm.name}")
     if p.shape[-1:] != (pd,) or p.ndim > 2:
@@ -27,6 +31,8 @@ def check_target(arm: Arm, position, rotation) -> tuple[np.ndarray, np.ndarray |
     R = check_finite("target rotation", rotation, "a 3x3 rotation matrix")
     if R.shape[-2:] != (3, 3):
         raise InvalidInput(f"target rotation must be 3x3, got shape {R.shape}")
+    if not proper:
+        return p, R, "pose"
     if R.ndim == 2:   # one rotation, compiled: numpy's per-call cost would dominate
         orth, det = compiled().chain.rotation_figures(np.ascontiguousarray(R))
         bad = not (orth <= 1e-6 and det >= 0)

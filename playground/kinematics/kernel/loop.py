@@ -13,7 +13,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .chain import chain, jacobian, rotation_vector
+from .chain import chain, jacobian, rotation_figures, rotation_vector
 from .linalg import svd
 from .step import DLS, LAM, NO_OBJECTIVE, TOL_M, TOL_RAD, full_step, objective_gradient
 
@@ -28,6 +28,13 @@ ratio falls. On the benchmark's 2,000 targets per arm (dls, cold and warm), 3 st
 iterations and 1× the cap lost 3 arm6 successes, 3 and 2× lost one (a start at ratio 0.974
 that converged at iteration 51 instead of the 330 predicted); 8 and 4× lose none."""
 MAX_ITER, STALL_ITER, RESTARTS, SOLVER = range(4)
+SOLVED, IMPROPER_ROTATION, NEAR_SHELL = 0, 1, 2
+"""What :func:`solve_one` did: solved, or left the target to the Python layer's full checks."""
+POSE, RECORD, CHECKED = 1, 2, 4
+""":func:`solve_one`'s flags: a pose target, record the history, the target is checked."""
+HEADER = 12
+"""Arm pack header: n, rows, then the reach shell of position targets and of pose targets
+(the wrist center's, else the same), each center (3), inner and outer radius [m]."""
 TURN = 2.0 * math.pi
 
 
@@ -257,3 +264,73 @@ def solve_batch(origins, axes, tool, lo, hi, wrap, rows, pose, P, Rs, Q0, of, oi
         it_out[b] = k
         ep_out[b] = ep
         eo_out[b] = eo
+
+
+@njit(cache=True)
+def unpack_arm(A):
+    """The arm arrays of a pack (:func:`playground.kinematics.loop._arm_pack`): ``(origins,
+    axes, tool, lo, hi, wrap, rows)``, views into ``A`` (``wrap`` a new bool array)."""
+    n = int(A[0])
+    o = HEADER
+    origins = A[o:o + 16 * n].reshape((n, 4, 4))
+    o += 16 * n
+    axes = A[o:o + 3 * n].reshape((n, 3))
+    o += 3 * n
+    tool = A[o:o + 16].reshape((4, 4))
+    o += 16
+    lo = A[o:o + n]
+    hi = A[o + n:o + 2 * n]
+    wrap = A[o + 2 * n:o + 3 * n] != 0.0
+    return origins, axes, tool, lo, hi, wrap, int(A[1])
+
+
+@njit(cache=True)
+def surely_within(A, pose, p_t, R_t):
+    """The reach test for a point well inside the shell (1 µm margin; anything near or past
+    a radius takes the Python layer's full treatment): the target's position, or for a pose
+    target its wrist center ``p − R·d_tool``, ``d_tool`` the tool's offset."""
+    n = int(A[0])
+    rows = int(A[1])
+    base = 7 if pose else 2
+    t = HEADER + 19 * n
+    acc = 0.0
+    for r in range(rows if not pose else 3):
+        v = p_t[r]
+        if pose:
+            v -= R_t[r, 0] * A[t + 3] + R_t[r, 1] * A[t + 7] + R_t[r, 2] * A[t + 11]
+        d = v - A[base + r]
+        acc += d * d
+    d = math.sqrt(acc)
+    return A[base + 3] + 1e-6 < d < A[base + 4] - 1e-6
+
+
+@njit(cache=True)
+def solve_one(A, S, flags, p_t, R_t, q0, of, oi, obj, hq, hf, hJ):
+    """:func:`solve` of one target with the arm and the seeds packed (one compiled call, a
+    dozen arguments: numba's dispatch costs per argument). Unless ``flags`` has
+    :data:`CHECKED`, first the checks a solve needs compiled: a pose target's rotation is
+    proper (:data:`IMPROPER_ROTATION` if not) and the target surely in reach
+    (:data:`NEAR_SHELL` if not); either leaves the target unsolved, to the Python layer.
+    ``obj``: (kind, gain, point (3)). ``S``: the seed table's q, tool positions and
+    rotations, flattened. Returns ``(code, within the limits, then solve's ten values)``."""
+    origins, axes, tool, lo, hi, wrap, rows = unpack_arm(A)
+    pose = (flags & POSE) != 0
+    n = lo.shape[0]
+    if (flags & CHECKED) == 0:
+        if pose:
+            orth, det = rotation_figures(R_t)
+            if not (orth <= 1e-6 and det >= 0):
+                return IMPROPER_ROTATION, False, q0, False, 0, 0.0, 0.0, CAP, 0, 0, 0, \
+                    np.zeros(3)
+        if not surely_within(A, pose, p_t, R_t):
+            return NEAR_SHELL, False, q0, False, 0, 0.0, 0.0, CAP, 0, 0, 0, np.zeros(3)
+    count = S.shape[0] // (n + rows + 9)
+    seed_q = S[:count * n].reshape((count, n))
+    seed_p = S[count * n:count * (n + rows)].reshape((count, rows))
+    seed_R = S[count * (n + rows):].reshape((count, 3, 3))
+    point = obj[2:5]
+    q, c, total, ep, eo, why, tried, best, last, crawl = solve(
+        origins, axes, tool, lo, hi, wrap, rows, pose, p_t, R_t, q0, of, oi, int(obj[0]),
+        obj[1], point, seed_q, seed_p, seed_R, (flags & RECORD) != 0, hq, hf, hJ)
+    return SOLVED, c and within_limits(q, lo, hi), q, c, total, ep, eo, why, tried, best, \
+        last, crawl
