@@ -69,6 +69,7 @@ from .arm import Arm
 from .errors import InvalidInput, UnreachableTarget
 from .fk import check_finite
 from .kernel import arm_data, compiled
+from .records import quick_init
 from .workspace import (
     format_point,
     reach_of,
@@ -124,6 +125,7 @@ def _shift_into_limits_small(arm: Arm, q: np.ndarray, tol_rad: float):
     return out.reshape(q.shape), within.reshape(q.shape[:-1])[()]
 
 
+@quick_init
 @dataclass(frozen=True, eq=False)   # eq on arrays is ambiguous; compare .q explicitly
 class Solution:
     """One closed-form solution.
@@ -223,6 +225,20 @@ def analytic_solutions(arm: Arm, position, rotation=None, *, q_hint=None) -> lis
 def _solutions(arm: Arm, p: np.ndarray, r: np.ndarray | None, hint) -> list[Solution]:
     """:func:`analytic_solutions` of a target already checked: ``p`` (dim,) in reach, ``r``
     a rotation (arm6) or None, ``hint`` (n,) or None. desk3 and arm6 run compiled."""
+    return _records(*_solution_rows(arm, p, r, hint))
+
+
+def _records(names, shifted: np.ndarray, within: np.ndarray) -> list[Solution]:
+    """One :class:`Solution` per row, each ``q`` a read-only row of one copy of ``shifted``."""
+    rows = shifted.copy()
+    rows.setflags(write=False)
+    return [Solution(name, q, ok) for name, q, ok in zip(names, rows, within.tolist(),
+                                                         strict=True)]
+
+
+def _solution_rows(arm: Arm, p: np.ndarray, r: np.ndarray | None, hint) -> tuple:
+    """``(branch names, solutions (S, n) shifted into the limits, within the limits (S,))``
+    of a checked target (see :func:`_solutions`)."""
     if arm.name == "planar2":
         l1, l2 = _geometry(arm, "planar2").lengths
         qs, names = np.array(_two_link_one(l1, l2, float(p[0]), float(p[1]))), PLANAR2_BRANCHES
@@ -241,9 +257,4 @@ def _solutions(arm: Arm, p: np.ndarray, r: np.ndarray | None, hint) -> list[Solu
                                0.0 if hint is None else float(hint[3]), qs)
         names = ARM6_BRANCHES
     shifted, within = shift_into_limits(arm, qs)
-    out = []
-    for name, q, ok in zip(names, shifted, within, strict=True):
-        q = q.copy()
-        q.setflags(write=False)
-        out.append(Solution(name, q, bool(ok)))
-    return out
+    return names, shifted, np.atleast_1d(within)

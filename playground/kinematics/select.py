@@ -100,19 +100,39 @@ def choose(arm: Arm, solutions: list[HasBranch], current: np.ndarray | None = No
                            f"one of {', '.join(names)}")
     if not solutions:
         return None
-    reps = nearest_representative(arm, np.array([s.q for s in solutions]), current)
+    qs = np.array([s.q for s in solutions])
+    branch, q = choose_row(arm, qs, [s.branch for s in solutions], current, prefer)
+    return None if branch is None else Candidate(branch, q)
+
+
+def choose_row(arm: Arm, qs: np.ndarray, branches, current: np.ndarray,
+               prefer: str = "nearest") -> tuple[str | None, np.ndarray | None]:
+    """:func:`choose` over solutions given as rows ``qs`` (S, n) named by ``branches``:
+    ``(branch, its nearest whole-turn copy)``, or ``(None, None)``; ``prefer`` as checked
+    by :func:`choose`."""
+    current = np.asarray(current, dtype=float)
+    if qs.size <= _SMALL:   # compiled: the copies, and which are within the limits
+        from .kernel import arm_data, compiled
+
+        a = arm_data(arm)
+        reps = np.empty(qs.shape)
+        inside = np.empty(qs.shape[0], dtype=bool)
+        compiled().closed.nearest_inside(np.ascontiguousarray(qs, dtype=float), current,
+                                         a.lo, a.hi, reps, inside)
+        inside = inside.tolist()
+    else:
+        reps = _nearest_representative_batched(arm, qs, current)
+        inside = [arm.within_limits_one(rep) for rep in reps.tolist()]
     # A few solutions of a few joints: plain floats (this runs on every interactive solve).
     cur = current.tolist()
     best, best_dist = None, math.inf
-    for i, (sol, rep) in enumerate(zip(solutions, reps.tolist())):
-        if prefer != "nearest" and not _matches(sol.branch, prefer):
-            continue
-        if not arm.within_limits_one(rep):
+    for i, (name, rep) in enumerate(zip(branches, reps.tolist())):
+        if not inside[i] or (prefer != "nearest" and not _matches(name, prefer)):
             continue
         dist = math.dist(rep, cur)
         if dist < best_dist:  # ties go to the first listed branch
             best, best_dist = i, dist
-    return None if best is None else Candidate(solutions[best].branch, reps[best])
+    return (None, None) if best is None else (branches[best], reps[best])
 
 
 def _matches(branch: str, prefer: str) -> bool:

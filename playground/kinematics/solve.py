@@ -29,7 +29,7 @@ from .numeric import (
     tool_error,
     with_options,
 )
-from .select import choose
+from .select import _matches, choose, choose_row
 
 ALL_SOLVERS = ("analytic", "pinv", "dls", "adaptive")
 ANALYTIC_ARMS = ("planar2", "desk3", "arm6")
@@ -77,7 +77,7 @@ def solve(arm: Arm, position, rotation=None, *, solver: str = DEFAULT_SOLVER, q0
 def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
                    branch: str = "nearest") -> IKResult:
     """Closed-form solve (planar2, desk3, arm6); out-of-reach targets get the closest pose."""
-    from .analytic import _solutions
+    from .analytic import _records, _solution_rows
 
     if arm.name not in ANALYTIC_ARMS:
         raise InvalidInput(f"{arm.name} has no closed-form solver; arms with one: "
@@ -102,9 +102,12 @@ def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
     # The stand-in lies on the reach shell (within REACH_TOL_M), so it always has solutions.
     # Where a joint is undetermined (yaw on the axis, a straight wrist), keep the current one.
     # Checked above (and the stand-in is in reach): the closed form itself, unchecked again.
-    solutions = _solutions(arm, stand_in, R, current)
+    names, rows, within = _solution_rows(arm, stand_in, R, current)
+    solutions = _records(names, rows, within)
     prefer = "nearest" if branch == "all" else branch
-    chosen = choose(arm, solutions, current=current, prefer=prefer)
+    if prefer != "nearest" and not any(_matches(name, prefer) for name in names):
+        choose(arm, solutions, current=current, prefer=prefer)   # raises: an unknown branch
+    chosen, q = choose_row(arm, rows, names, current, prefer)
     if chosen is None:
         # No solution within the limits: keep the nearest one for display, say so.
         q = min(solutions, key=lambda s: float(np.linalg.norm(s.q - current))).q \
@@ -114,8 +117,8 @@ def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
                            f"{arm.name} is within the joint limits")
         return _result(arm, q, p, R, status, msg, solutions, None)
     status = Status.UNREACHABLE if miss_msg else Status.CONVERGED
-    msg = miss_msg or f"{len(solutions)} solutions; chose {chosen.branch}"
-    return _result(arm, chosen.q, p, R, status, msg, solutions, chosen.branch)
+    msg = miss_msg or f"{len(solutions)} solutions; chose {chosen}"
+    return _result(arm, q, p, R, status, msg, solutions, chosen)
 
 
 def _result(arm, q, p, R, status, msg, solutions, branch) -> IKResult:

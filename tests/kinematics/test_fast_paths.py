@@ -83,6 +83,35 @@ def test_small_nearest_representative_equals_the_batched_one(name):
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
+def test_compiled_choice_equals_the_batched_one(name):
+    """choose_row's compiled copies and limit flags against the batched copies and
+    Arm.within_limits_one, on random solutions and on copies a hair inside and outside the
+    limits (the 1e-9 rad tolerance either way); the same branch is chosen either way."""
+    from playground.kinematics.kernel import arm_data, compiled
+
+    arm = get_arm(name)
+    a = arm_data(arm)
+    rng = np.random.default_rng(17)
+    edges = np.stack([arm.lower_rad - 5e-10, arm.upper_rad + 5e-10, arm.lower_rad - 2e-9,
+                      arm.upper_rad + 2e-9])
+    for qs in [rng.uniform(-3 * np.pi, 3 * np.pi, (8, arm.dof)) for _ in range(100)] + [edges]:
+        near = rng.uniform(arm.lower_rad, arm.upper_rad)
+        reps, inside = np.empty(qs.shape), np.empty(len(qs), dtype=bool)
+        compiled().closed.nearest_inside(qs, near, a.lo, a.hi, reps, inside)
+        want = select._nearest_representative_batched(arm, qs, near)
+        np.testing.assert_allclose(reps, want, atol=1e-12, rtol=0)
+        assert inside.tolist() == [arm.within_limits_one(r) for r in reps.tolist()]
+        names = [f"b{i}" for i in range(len(qs))]
+        branch, q = select.choose_row(arm, qs, names, near)
+        inside_want = [arm.within_limits_one(r) for r in want.tolist()]
+        dists = [np.linalg.norm(r - near) if ok else np.inf for r, ok in zip(want, inside_want)]
+        if not any(inside_want):
+            assert branch is None and q is None
+        elif sorted(dists)[:2][-1] - min(dists) > 1e-12:   # no near-tie to break
+            assert branch == names[int(np.argmin(dists))]
+
+
+@pytest.mark.parametrize("name", list(PRESETS))
 def test_full_jacobian_one_equals_the_batched_one(name):
     arm = get_arm(name)
     for q in np.random.default_rng(12).uniform(arm.lower_rad, arm.upper_rad, (30, arm.dof)):

@@ -177,3 +177,16 @@ def nearest_representative(q, near, lo, hi, out):
                 if rank < best_rank:
                     best, best_rank = o, rank
             out[s, i] = best
+
+
+@njit(cache=True)
+def nearest_inside(q, near, lo, hi, out, inside):
+    """:func:`nearest_representative` into ``out``, and into ``inside`` (S,) whether each row
+    of ``out`` is within the limits (to 1e-9 rad, ``Arm.within_limits_one``)."""
+    nearest_representative(q, near, lo, hi, out)
+    for s in range(q.shape[0]):
+        ok = True
+        for i in range(q.shape[1]):
+            if not (lo[i] - 1e-9 <= out[s, i] <= hi[i] + 1e-9):
+                ok = False
+        inside[s] = ok
