@@ -239,6 +239,13 @@ def _records(names, shifted: np.ndarray, within: np.ndarray) -> list[Solution]:
 def _solution_rows(arm: Arm, p: np.ndarray, r: np.ndarray | None, hint) -> tuple:
     """``(branch names, solutions (S, n) shifted into the limits, within the limits (S,))``
     of a checked target (see :func:`_solutions`)."""
+    names, qs = _closed_rows(arm, p, r, hint)
+    shifted, within = shift_into_limits(arm, qs)
+    return names, shifted, np.atleast_1d(within)
+
+
+def _closed_rows(arm: Arm, p: np.ndarray, r: np.ndarray | None, hint) -> tuple:
+    """``(branch names, the closed form's solutions (S, n), wrapped to (−π, π])``."""
     if arm.name == "planar2":
         l1, l2 = _geometry(arm, "planar2").lengths
         qs, names = np.array(_two_link_one(l1, l2, float(p[0]), float(p[1]))), PLANAR2_BRANCHES
@@ -256,5 +263,4 @@ def _solution_rows(arm: Arm, p: np.ndarray, r: np.ndarray | None, hint) -> tuple
                                hint is not None, 0.0 if hint is None else float(hint[0]),
                                0.0 if hint is None else float(hint[3]), qs)
         names = ARM6_BRANCHES
-    shifted, within = shift_into_limits(arm, qs)
-    return names, shifted, np.atleast_1d(within)
+    return names, qs

@@ -14,7 +14,7 @@ import numpy as np
 from .arm import Arm
 from .errors import InvalidInput
 from .fk import check_q
-from .kernel import arm_data, compiled, seed_data
+from .kernel import arm_data, arm_pack, compiled, seed_data
 from .nullspace import NullSpaceObjective
 from .options import SolverOptions, Status
 from .results import BatchResult, IKResult, Iterate
@@ -25,32 +25,8 @@ _NO_POINT = np.zeros(3)
 _OBJECTIVE_KINDS = {kind: i for i, kind in enumerate(NullSpaceObjective.KINDS)}
 
 
-_ARGS: dict[int, tuple] = {}
 _NO_OBJECTIVE = np.array([-1.0, 0.0, 0.0, 0.0, 0.0])
 _BUFFERS = threading.local()
-
-
-def _arm_args(arm: Arm) -> tuple:
-    """``(arm, the arm packed as the kernel's solve_one takes it, the seed table packed,
-    empty history buffers by task rows)``, built once per arm object: a solve's fixed cost
-    counts, and numba's dispatch costs per argument."""
-    hit = _ARGS.get(id(arm))
-    if hit is None or hit[0] is not arm:
-        a = arm_data(arm)
-        shells = []
-        for shell in (arm.reach, arm.wrist_reach or arm.reach):
-            center = [float(c) for c in shell.center_m] + [0.0] * (3 - len(shell.center_m))
-            shells += center + [float(shell.inner_m), float(shell.outer_m)]
-        pack = np.concatenate([[arm.dof, a.rows], shells, a.origins.ravel(), a.axes.ravel(),
-                               a.tool.ravel(), a.lo, a.hi, a.wrap.astype(float)])
-        assert pack.shape[0] == compiled().loop.HEADER + arm.dof * 22 + 16
-        sq, sp, sR = seed_data(arm)
-        seeds = np.concatenate([sq.ravel(), sp.ravel(), sR.ravel()])
-        for x in (pack, seeds):
-            x.setflags(write=False)
-        hit = (arm, pack, seeds, a.no_history)
-        _ARGS[id(arm)] = hit
-    return hit
 
 
 def _history_buffers(arm: Arm, S: int, K: int, m: int) -> tuple:
@@ -73,7 +49,7 @@ def _solve_compiled(arm: Arm, p_goal, R, q_start, opts: SolverOptions, objective
     ``checked``, the kernel first checks the rotation and the reach itself, and None means
     it left the target to :func:`check_target` and :func:`closest_target`."""
     k = compiled().loop
-    _, pack, seeds, no_history = _arm_args(arm)
+    pack, seeds = arm_pack(arm)
     pose = R is not None
     n, m = arm.dof, (3 if pose else 0) + (2 if arm.task == "xy" else 3)
     if objective is not None and n > m:
@@ -87,7 +63,7 @@ def _solve_compiled(arm: Arm, p_goal, R, q_start, opts: SolverOptions, objective
     if record:
         hq, hf, hJ = _history_buffers(arm, opts.restarts + 1, opts.max_iter + 1, m)
     else:   # never written: the compiled loop records nothing
-        hq, hf, hJ = no_history[m]
+        hq, hf, hJ = arm_data(arm).no_history[m]
     flags = (k.POSE if pose else 0) | (k.RECORD if record else 0) | (k.CHECKED if checked else 0)
     code, within, q, conv, total, err_p, err_o, why, tried, best, last, crawl = k.solve_one(
         pack, seeds, flags, p_goal if p_goal.flags.c_contiguous else np.ascontiguousarray(p_goal),

@@ -123,6 +123,13 @@ def choose_row(arm: Arm, qs: np.ndarray, branches, current: np.ndarray,
     else:
         reps = _nearest_representative_batched(arm, qs, current)
         inside = [arm.within_limits_one(rep) for rep in reps.tolist()]
+    return pick_nearest(branches, reps, inside, current, prefer)
+
+
+def pick_nearest(branches, reps: np.ndarray, inside: list, current: np.ndarray,
+                 prefer: str = "nearest") -> tuple[str | None, np.ndarray | None]:
+    """The last step of :func:`choose_row`: among the copies ``reps`` (S, n) that are
+    ``inside`` the limits (and match ``prefer``), the one nearest ``current``."""
     # A few solutions of a few joints: plain floats (this runs on every interactive solve).
     cur = current.tolist()
     best, best_dist = None, math.inf

@@ -17,6 +17,7 @@ import numpy as np
 from .arm import Arm
 from .errors import InvalidInput
 from .fk import check_q
+from .kernel import arm_data, compiled
 from .numeric import (
     IKResult,
     NullSpaceObjective,
@@ -29,7 +30,7 @@ from .numeric import (
     tool_error,
     with_options,
 )
-from .select import _matches, choose, choose_row
+from .select import _matches, choose, pick_nearest
 
 ALL_SOLVERS = ("analytic", "pinv", "dls", "adaptive")
 ANALYTIC_ARMS = ("planar2", "desk3", "arm6")
@@ -77,7 +78,7 @@ def solve(arm: Arm, position, rotation=None, *, solver: str = DEFAULT_SOLVER, q0
 def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
                    branch: str = "nearest") -> IKResult:
     """Closed-form solve (planar2, desk3, arm6); out-of-reach targets get the closest pose."""
-    from .analytic import _records, _solution_rows
+    from .analytic import _closed_rows, _records
 
     if arm.name not in ANALYTIC_ARMS:
         raise InvalidInput(f"{arm.name} has no closed-form solver; arms with one: "
@@ -102,12 +103,18 @@ def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
     # The stand-in lies on the reach shell (within REACH_TOL_M), so it always has solutions.
     # Where a joint is undetermined (yaw on the axis, a straight wrist), keep the current one.
     # Checked above (and the stand-in is in reach): the closed form itself, unchecked again.
-    names, rows, within = _solution_rows(arm, stand_in, R, current)
+    names, qs = _closed_rows(arm, stand_in, R, current)
+    # One compiled call: into the limits (analytic.shift_into_limits), then each solution's
+    # whole-turn copy nearest the current pose and whether it is within the limits.
+    a = arm_data(arm)
+    rows, within = np.empty(qs.shape), np.empty(len(qs), dtype=bool)
+    reps, inside = np.empty(qs.shape), np.empty(len(qs), dtype=bool)
+    compiled().closed.shift_and_pick(qs, a.lo, a.hi, 1e-9, current, rows, within, reps, inside)
     solutions = _records(names, rows, within)
     prefer = "nearest" if branch == "all" else branch
     if prefer != "nearest" and not any(_matches(name, prefer) for name in names):
         choose(arm, solutions, current=current, prefer=prefer)   # raises: an unknown branch
-    chosen, q = choose_row(arm, rows, names, current, prefer)
+    chosen, q = pick_nearest(names, reps, inside.tolist(), current, prefer)
     if chosen is None:
         # No solution within the limits: keep the nearest one for display, say so.
         q = min(solutions, key=lambda s: float(np.linalg.norm(s.q - current))).q \

@@ -10,8 +10,8 @@ import numpy as np
 from .arm import Arm
 from .errors import InvalidInput
 from .fk import check_finite
-from .kernel import chain_one, compiled, rotation_error_one
-from .workspace import reach_of, safe_norm, unreachable_message, wrist_reach_of
+from .kernel import arm_pack, compiled
+from .workspace import reach_of, unreachable_message, wrist_reach_of
 
 
 def check_target(arm: Arm, position, rotation, *,
@@ -79,9 +79,18 @@ def _surely_within(shell, point: list) -> bool:
 
 
 def tool_error(arm: Arm, q: np.ndarray, p: np.ndarray, R: np.ndarray | None) -> tuple:
-    """(‖p − p(q)‖ [m], rotation error [rad] or 0) of one configuration."""
-    T = chain_one(arm, q)[2]
-    err_p = safe_norm(np.asarray(p, dtype=float) - T[: arm.position_dim, 3])
-    if R is None:
-        return err_p, 0.0
-    return err_p, rotation_error_one(R, T)
+    """(‖p − p(q)‖ [m], rotation error [rad] or 0) of one configuration, by one compiled
+    call; the norm by ``math.hypot`` (it scales: no overflow for absurdly far targets),
+    saturating at the largest float as ``workspace.safe_norm`` does."""
+    pack, _ = arm_pack(arm)
+    p = np.asarray(p, dtype=float)
+    d0, d1, d2, angle = compiled().loop.tool_offsets(
+        pack, np.ascontiguousarray(q, dtype=float), R is not None,
+        p if p.flags.c_contiguous else np.ascontiguousarray(p),
+        _EYE if R is None else np.ascontiguousarray(R, dtype=float))
+    err_p = math.hypot(d0, d1) if arm.position_dim == 2 else math.hypot(d0, d1, d2)
+    return min(err_p, _FLOAT_MAX), (0.0 if R is None else angle)
+
+
+_EYE = np.eye(3)
+_FLOAT_MAX = float(np.finfo(float).max)

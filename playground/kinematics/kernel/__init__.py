@@ -72,6 +72,32 @@ def seed_data(arm: Arm) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return hit[1]
 
 
+_PACKS: dict[int, tuple] = {}
+
+
+def arm_pack(arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+    """``(the arm, the seed table)`` each as one read-only float array, built once per arm
+    object, as :func:`.loop.solve_one` and :func:`.loop.tool_offsets` take them (numba's
+    dispatch costs per argument). The arm: ``n``, ``rows``, the reach shells of position
+    and of pose targets (center, inner, outer), origins, axes, tool, limits, wrap flags."""
+    hit = _PACKS.get(id(arm))
+    if hit is None or hit[0] is not arm:
+        a = arm_data(arm)
+        shells = []
+        for shell in (arm.reach, arm.wrist_reach or arm.reach):
+            center = [float(c) for c in shell.center_m] + [0.0] * (3 - len(shell.center_m))
+            shells += center + [float(shell.inner_m), float(shell.outer_m)]
+        pack = np.concatenate([[arm.dof, a.rows], shells, a.origins.ravel(), a.axes.ravel(),
+                               a.tool.ravel(), a.lo, a.hi, a.wrap.astype(float)])
+        sq, sp, sR = seed_data(arm)
+        seeds = np.concatenate([sq.ravel(), sp.ravel(), sR.ravel()])
+        for x in (pack, seeds):
+            x.setflags(write=False)
+        hit = (arm, (pack, seeds))
+        _PACKS[id(arm)] = hit
+    return hit[1]
+
+
 _SOURCES = ("linalg.py", "chain.py", "step.py", "loop.py", "tick.py", "closed.py",
             "conditioning.py")
 

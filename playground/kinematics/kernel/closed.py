@@ -190,3 +190,12 @@ def nearest_inside(q, near, lo, hi, out, inside):
             if not (lo[i] - 1e-9 <= out[s, i] <= hi[i] + 1e-9):
                 ok = False
         inside[s] = ok
+
+
+@njit(cache=True)
+def shift_and_pick(q, lo, hi, tol, near, shifted, within, reps, inside):
+    """:func:`shift_into_limits` of the solutions ``q`` (S, n) into ``shifted``/``within``,
+    then :func:`nearest_inside` of those near ``near`` into ``reps``/``inside``: what a
+    closed-form solve does between its closed form and its choice, in one call."""
+    shift_into_limits(q, lo, hi, tol, shifted, within)
+    nearest_inside(shifted, near, lo, hi, reps, inside)

@@ -334,3 +334,22 @@ def solve_one(A, S, flags, p_t, R_t, q0, of, oi, obj, hq, hf, hJ):
         obj[1], point, seed_q, seed_p, seed_R, (flags & RECORD) != 0, hq, hf, hJ)
     return SOLVED, c and within_limits(q, lo, hi), q, c, total, ep, eo, why, tried, best, \
         last, crawl
+
+
+@njit(cache=True)
+def tool_offsets(A, q, pose, p_t, R_t):
+    """``(p_t − p(q))`` by component (the third 0 for planar arms) and, for ``pose``, the
+    angle [rad] of ``log(R_t · R(q)ᵀ)``: ``(d0, d1, d2, angle)``, the arm packed."""
+    origins, axes, tool, lo, hi, wrap, rows = unpack_arm(A)
+    n = q.shape[0]
+    pts = np.empty((n + 1, 3))
+    zs = np.empty((n, 3))
+    T = np.empty((4, 4))
+    chain(origins, axes, tool, q, pts, zs, T)
+    d2 = p_t[2] - T[2, 3] if rows == 3 else 0.0
+    angle = 0.0
+    if pose:
+        eo = np.empty(3)
+        rotation_vector(R_t, T, eo)
+        angle = math.sqrt(eo[0] * eo[0] + eo[1] * eo[1] + eo[2] * eo[2])
+    return p_t[0] - T[0, 3], p_t[1] - T[1, 3], d2, angle
