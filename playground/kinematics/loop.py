@@ -65,11 +65,13 @@ def _solve_compiled(arm: Arm, p_goal, R, q_start, opts: SolverOptions, objective
     else:   # never written: the compiled loop records nothing
         hq, hf, hJ = arm_data(arm).no_history[m]
     flags = (k.POSE if pose else 0) | (k.RECORD if record else 0) | (k.CHECKED if checked else 0)
-    code, within, q, conv, total, err_p, err_o, why, tried, best, last, crawl = k.solve_one(
+    q = np.empty(n)
+    (code, within, conv, total, err_p, err_o, why, tried, best, last, c_sigma, c_ratio,
+     c_need) = k.solve_one(
         pack, seeds, flags, p_goal if p_goal.flags.c_contiguous else np.ascontiguousarray(p_goal),
         _NO_ROTATION if R is None else np.ascontiguousarray(R, dtype=float),
         q_start if q_start.flags.c_contiguous else np.ascontiguousarray(q_start),
-        of, oi, obj, hq, hf, hJ)
+        of, oi, obj, hq, hf, hJ, q)
     if code != k.SOLVED:
         return None
     hist = []
@@ -80,7 +82,7 @@ def _solve_compiled(arm: Arm, p_goal, R, q_start, opts: SolverOptions, objective
         hist = [Iterate(qs[i], *figures[i], jacobians[i]) for i in range(last + 1)]
     crawled = None
     if why == k.CRAWLING:
-        crawled = (float(crawl[0]), float(crawl[1]), int(last + math.ceil(crawl[2])))
+        crawled = (c_sigma, c_ratio, int(last + math.ceil(c_need)))
     return q, conv, within, total, err_p, err_o, k.WHY[why], tried, hist, crawled
 
 

@@ -14,6 +14,7 @@ from functools import cache
 
 import numpy as np
 
+from .analytic import _closed_rows, _records
 from .arm import Arm
 from .errors import InvalidInput
 from .fk import check_q
@@ -78,8 +79,6 @@ def solve(arm: Arm, position, rotation=None, *, solver: str = DEFAULT_SOLVER, q0
 def solve_analytic(arm: Arm, position, rotation=None, *, q0=None,
                    branch: str = "nearest") -> IKResult:
     """Closed-form solve (planar2, desk3, arm6); out-of-reach targets get the closest pose."""
-    from .analytic import _closed_rows, _records
-
     if arm.name not in ANALYTIC_ARMS:
         raise InvalidInput(f"{arm.name} has no closed-form solver; arms with one: "
                            f"{', '.join(ANALYTIC_ARMS)} (use pinv, dls or adaptive)")

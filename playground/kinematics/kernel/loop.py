@@ -305,14 +305,16 @@ def surely_within(A, pose, p_t, R_t):
 
 
 @njit(cache=True)
-def solve_one(A, S, flags, p_t, R_t, q0, of, oi, obj, hq, hf, hJ):
+def solve_one(A, S, flags, p_t, R_t, q0, of, oi, obj, hq, hf, hJ, q_out):
     """:func:`solve` of one target with the arm and the seeds packed (one compiled call, a
     dozen arguments: numba's dispatch costs per argument). Unless ``flags`` has
     :data:`CHECKED`, first the checks a solve needs compiled: a pose target's rotation is
     proper (:data:`IMPROPER_ROTATION` if not) and the target surely in reach
     (:data:`NEAR_SHELL` if not); either leaves the target unsolved, to the Python layer.
     ``obj``: (kind, gain, point (3)). ``S``: the seed table's q, tool positions and
-    rotations, flattened. Returns ``(code, within the limits, then solve's ten values)``."""
+    rotations, flattened. The answer goes to ``q_out``; returns ``(code, within the limits,
+    converged, total iterations, err_p, err_o, why, starts tried, best start, its last
+    iterate, its crawl as three floats)``: scalars only, as boxing an array costs more."""
     origins, axes, tool, lo, hi, wrap, rows = unpack_arm(A)
     pose = (flags & POSE) != 0
     n = lo.shape[0]
@@ -320,10 +322,9 @@ def solve_one(A, S, flags, p_t, R_t, q0, of, oi, obj, hq, hf, hJ):
         if pose:
             orth, det = rotation_figures(R_t)
             if not (orth <= 1e-6 and det >= 0):
-                return IMPROPER_ROTATION, False, q0, False, 0, 0.0, 0.0, CAP, 0, 0, 0, \
-                    np.zeros(3)
+                return IMPROPER_ROTATION, False, False, 0, 0.0, 0.0, CAP, 0, 0, 0, 0.0, 0.0, 0.0
         if not surely_within(A, pose, p_t, R_t):
-            return NEAR_SHELL, False, q0, False, 0, 0.0, 0.0, CAP, 0, 0, 0, np.zeros(3)
+            return NEAR_SHELL, False, False, 0, 0.0, 0.0, CAP, 0, 0, 0, 0.0, 0.0, 0.0
     count = S.shape[0] // (n + rows + 9)
     seed_q = S[:count * n].reshape((count, n))
     seed_p = S[count * n:count * (n + rows)].reshape((count, rows))
@@ -332,8 +333,10 @@ def solve_one(A, S, flags, p_t, R_t, q0, of, oi, obj, hq, hf, hJ):
     q, c, total, ep, eo, why, tried, best, last, crawl = solve(
         origins, axes, tool, lo, hi, wrap, rows, pose, p_t, R_t, q0, of, oi, int(obj[0]),
         obj[1], point, seed_q, seed_p, seed_R, (flags & RECORD) != 0, hq, hf, hJ)
-    return SOLVED, c and within_limits(q, lo, hi), q, c, total, ep, eo, why, tried, best, \
-        last, crawl
+    for i in range(n):
+        q_out[i] = q[i]
+    return SOLVED, c and within_limits(q, lo, hi), c, total, ep, eo, why, tried, best, last, \
+        crawl[0], crawl[1], crawl[2]
 
 
 @njit(cache=True)
