@@ -21,11 +21,8 @@ from .results import BatchResult, IKResult, Iterate
 from .targets import check_target, closest_target, tool_error
 
 _NO_ROTATION = np.eye(3)
-_NO_POINT = np.zeros(3)
 _OBJECTIVE_KINDS = {kind: i for i, kind in enumerate(NullSpaceObjective.KINDS)}
-
-
-_NO_OBJECTIVE = np.array([-1.0, 0.0, 0.0, 0.0, 0.0])
+_NO_OBJECTIVE = np.array([-1.0, 0.0, 0.0, 0.0, 0.0])   # (kind, gain, point): none
 _BUFFERS = threading.local()
 
 
