@@ -20,6 +20,7 @@ import mmap
 import os
 import socket
 import struct
+import tempfile
 import threading
 import time
 
@@ -39,8 +40,15 @@ class TabCounts:
 
     @classmethod
     def create(cls, n: int) -> TabCounts:
-        """The first process's view of new counts for ``n`` processes (all 0)."""
-        fd = os.memfd_create("ik-playground-tabs", 0)   # inheritable: no MFD_CLOEXEC
+        """The first process's view of new counts for ``n`` processes (all 0): in a memfd on
+        Linux, elsewhere in a temporary file unlinked at once (its descriptor is handed down
+        to the helpers either way)."""
+        if hasattr(os, "memfd_create"):
+            fd = os.memfd_create("ik-playground-tabs", 0)
+        else:
+            handle, path = tempfile.mkstemp(prefix="ik-playground-tabs-")
+            os.unlink(path)
+            fd = handle
         os.ftruncate(fd, _SLOT.size * n)
         return cls(fd, n, 0)
 

@@ -1,5 +1,6 @@
 """A helper process of ``serve --processes N`` (see :mod:`.processes`): ``python -m
-playground.app.helper_process FD``, its :class:`.processes.HelperConfig` on stdin."""
+playground.app.helper_process SOCKET_FD COUNTS_FD SLOT N``, its
+:class:`.processes.HelperConfig` on stdin."""
 
 from __future__ import annotations
 

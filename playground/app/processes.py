@@ -1,7 +1,7 @@
 """``serve --processes N``: one port served by N processes, each tab wholly inside one.
 
 Why whole tabs: a drag costs the server about 1.6 ms on viser's event loop (reading the frame,
-viser's dispatch, serializing and sending the answer) and about 1.7 ms on the worker (the
+viser's dispatch, serializing and sending the answer) and about 1.9 ms on the worker (the
 solve, the metrics, drawing), all under one GIL (see the README's server benchmark). At 30
 tabs dragging at 20 Hz that is more than one core. A solve in another process would move
 only the solve (a few hundred µs of it); the rest has to run where viser's handles live. So
@@ -66,6 +66,9 @@ def check_processes(n, mirror: str | None) -> int:
     if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_PROCESSES:
         raise InvalidInput(f"--processes must be a whole number from 1 to {MAX_PROCESSES}, "
                            f"got {n!r}")
+    if n > 1 and os.name != "posix":   # the socket and the counts are handed down as fds
+        raise InvalidInput(f"--processes {n} needs Linux or macOS (the processes share the "
+                           f"listening socket by file descriptor); use --processes 1")
     if n > 1 and mirror is not None:
         raise InvalidInput(f"--processes {n} cannot go with --mirror: only one process can own "
                            f"the serial port; drop --processes (or use --processes 1)")

@@ -21,6 +21,7 @@ import viser
 from ..i18n import N_, check_lang
 from ..kinematics.arm import BUILT_IN, PRESETS, get_arm, register_arm
 from ..kinematics.errors import InvalidInput
+from .balance import TabCounts
 from .clock import ControlClock
 from .guard import Origin, Policy, primary_address
 from .scene import load_urdf_model
@@ -110,7 +111,7 @@ class Playground:
                  require_token: bool | None = None,
                  package_roots: dict[str, str] | None = None, lang: str = "en",
                  listen_socket: socket.socket | None = None, tokens: Tokens | None = None,
-                 quiet: bool = False, tab_counts=None):
+                 quiet: bool = False, tab_counts: TabCounts | None = None):
         """``package_roots``: where ``package://NAME/…`` meshes of ``urdf`` live (NAME → folder);
         ``allow_origins``: origins accepted besides the page's own (``--allow-origin``);
         ``require_token``: ask every page and websocket for the join token, and only

@@ -295,3 +295,14 @@ def test_a_fuller_process_leaves_a_connection_then_takes_it_if_nobody_does():
         client.close()
         sock.close()
         os.close(counts.fd)
+
+
+def test_without_memfd_the_counts_live_in_an_unlinked_file(monkeypatch):
+    monkeypatch.delattr(os, "memfd_create", raising=False)    # as on macOS
+    counts = TabCounts.create(2)
+    try:
+        TabCounts(counts.fd, 2, 1).add(+1)
+        assert counts.counts() == [0, 1]
+        assert not os.path.exists(os.readlink(f"/proc/self/fd/{counts.fd}"))
+    finally:
+        os.close(counts.fd)

@@ -1,6 +1,7 @@
-"""Chromium opens ``serve --processes 2`` served by either process alone: while the other
-is held, the page, its assets, the websocket and the tab's session all come from one process,
-and the arm is drawn and solved (the first readout)."""
+"""Chromium opens ``serve --processes 2`` served by the helper alone: while the first process
+is held, the page, its assets, the websocket and the tab's session all come from the helper,
+and the arm is drawn and solved (the first readout). (The first process serves whole tabs
+too: tests/app/test_processes.py.)"""
 
 from __future__ import annotations
 
@@ -13,11 +14,10 @@ from .conftest import open_playground
 pytestmark = pytest.mark.browser
 
 
-@pytest.mark.parametrize("held", ["first", "helper"])
-def test_chromium_gets_the_whole_page_from_one_process(page, held):
+def test_chromium_gets_the_whole_page_from_the_helper(page):
     s = Served()
     try:
-        hold(s.proc.pid if held == "first" else s.helper)
+        hold(s.proc.pid)
         open_playground(page, s.port)
         assert page.inner_text("#ro-status") == "converged"
         assert page.inner_text("#ro-target").startswith("(")
