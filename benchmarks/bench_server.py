@@ -58,6 +58,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from tests.app.procfs import children, tabs_held  # noqa: E402
 from tests.app.wsclient import AsyncViserClient, Logged  # noqa: E402
 
 TARGET_RE = re.compile(r'id="ro-target"[^>]*>\(([^)]*)\)')
@@ -89,34 +90,7 @@ def proc_cpu_s(pid: int) -> float:
 
 def family(pid: int) -> list[int]:
     """``pid`` and its child processes (``serve --processes N``'s helpers)."""
-    kids = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            kids += [int(k) for k in (task / "children").read_text().split()]
-        except OSError:
-            pass
-    return [pid] + kids
-
-
-def tabs_per_process(pids: list[int], port: int) -> list[int]:
-    """How many websockets (established TCP connections on ``port``) each process holds."""
-    inodes = set()
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        for line in Path(table).read_text().splitlines()[1:]:
-            f = line.split()
-            if int(f[1].rsplit(":", 1)[1], 16) == port and f[3] == "01":   # ESTABLISHED
-                inodes.add(f[9])
-    counts = []
-    for pid in pids:
-        n = 0
-        for fd in Path(f"/proc/{pid}/fd").iterdir():
-            try:
-                target = os.readlink(fd)
-            except OSError:
-                continue
-            n += target.startswith("socket:[") and target[8:-1] in inodes
-        counts.append(n)
-    return counts
+    return [pid] + children(pid)
 
 
 class ServerProcess:
@@ -290,7 +264,7 @@ async def run_n(server: ServerProcess, n: int, duration: float, rate: float,
         if mode == "track":
             await tab.client.set_value("control", TRACK)
     await asyncio.sleep(0.5)
-    split = tabs_per_process(family(server.pid), server.port)
+    split = tabs_held(family(server.pid), server.port)
     rss_before = server.rss_mb()
     cpu0, client0, wall0 = server.cpu_s(), time.process_time(), time.perf_counter()
     lags: list[tuple[float, float]] = []

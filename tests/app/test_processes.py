@@ -23,17 +23,11 @@ from playground.app.processes import HelperConfig, check_processes, listen_socke
 from playground.app.tokens import cookie_name
 from playground.kinematics.errors import InvalidInput
 
+from .procfs import children, tabs_held
 from .test_security import http_get, ws_status
 from .wsclient import FakeBrowser
 
 TARGET = (0.25, 0.12, 0.0)
-
-
-def helpers_of(pid: int) -> list[int]:
-    kids = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        kids += [int(k) for k in (task / "children").read_text().split()]
-    return kids
 
 
 def alive(pid: int) -> bool:
@@ -82,7 +76,7 @@ class Served:
             raise AssertionError(f"serve ended before serving: {self.proc.communicate()[1]}")
         m = re.search(r"open (http://127\.0\.0\.1:(\d+)/\S*) in a browser", line)
         self.url, self.port = m[1], int(m[2])
-        kids = helpers_of(self.proc.pid)
+        kids = children(self.proc.pid)
         assert len(kids) == 1, kids
         self.helper = kids[0]
 
@@ -203,26 +197,6 @@ def test_a_helper_serves_the_urdf_arm_and_says_nothing_twice(tmp_path):
     finally:
         err = s.stop()
     assert err.count("serving it as 'desk3-urdf'") == 1, err
-
-
-def tabs_held(pids: list[int], port: int) -> list[int]:
-    """Established websockets on ``port`` held by each process (by their socket inodes)."""
-    inodes = set()
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        for line in Path(table).read_text().splitlines()[1:]:
-            f = line.split()
-            if int(f[1].rsplit(":", 1)[1], 16) == port and f[3] == "01":
-                inodes.add(f[9])
-    held = []
-    for pid in pids:
-        links = []
-        for fd in Path(f"/proc/{pid}/fd").iterdir():
-            try:
-                links.append(os.readlink(fd))
-            except OSError:
-                pass
-        held.append(sum(link[8:-1] in inodes for link in links if link.startswith("socket:[")))
-    return held
 
 
 def test_tabs_opened_one_after_another_split_evenly(served):
