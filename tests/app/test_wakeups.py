@@ -7,6 +7,8 @@ import asyncio
 import threading
 import time
 
+import pytest
+
 from playground.app.viser_seam import LoopEvent, hand_wakeups_to_loop, send_now
 
 from .test_server import shows_target
@@ -15,6 +17,28 @@ from .wsclient import FakeBrowser
 TABS = 4
 DRAGS_PER_TAB = 150
 SETS_FROM_THREAD = 20_000
+
+
+@pytest.fixture
+def loop_and_buffer():
+    """An event loop running on a thread of its own, and a viser message buffer made on it
+    with its wake-ups handed to the loop (as the server's are)."""
+    from viser.infra._async_message_buffer import AsyncMessageBuffer
+
+    loop = asyncio.new_event_loop()
+    thread = threading.Thread(target=loop.run_forever, daemon=True)
+    thread.start()
+    try:
+        async def make() -> AsyncMessageBuffer:
+            return AsyncMessageBuffer(loop, persistent_messages=False)
+
+        buf = asyncio.run_coroutine_threadsafe(make(), loop).result(5.0)
+        hand_wakeups_to_loop(buf)
+        yield loop, buf
+    finally:
+        loop.call_soon_threadsafe(loop.stop)
+        thread.join(5.0)
+        loop.close()
 
 
 def test_every_buffer_wakes_through_the_loop(playground, browser):
@@ -121,90 +145,64 @@ def test_many_drags_from_several_tabs_are_all_answered(playground, capfd):
     assert playground.worker.errors == 0
 
 
-def test_viser_relays_every_push_from_another_thread_to_the_loop():
+def test_viser_relays_every_push_from_another_thread_to_the_loop(loop_and_buffer):
     """What a relayed LoopEvent relies on: a push from another thread, alone or inside an
     atomic block, wakes a sender parked on the buffer's event even though the event itself
     ignores set() off the loop. Fails if viser stops handing its wake-ups to the loop."""
     from viser import _messages
-    from viser.infra._async_message_buffer import AsyncMessageBuffer
 
-    loop = asyncio.new_event_loop()
-    thread = threading.Thread(target=loop.run_forever, daemon=True)
-    thread.start()
-    try:
-        async def make() -> AsyncMessageBuffer:
-            return AsyncMessageBuffer(loop, persistent_messages=False)
+    loop, buf = loop_and_buffer
+    event = buf.message_event
+    assert isinstance(event, LoopEvent) and event._relayed
 
-        buf = asyncio.run_coroutine_threadsafe(make(), loop).result(5.0)
-        hand_wakeups_to_loop(buf)
-        event = buf.message_event
-        assert isinstance(event, LoopEvent) and event._relayed
+    def wake_by(push) -> None:
+        async def clear() -> None:
+            event.clear()
+        asyncio.run_coroutine_threadsafe(clear(), loop).result(5.0)
+        parked = asyncio.run_coroutine_threadsafe(asyncio.wait_for(event.wait(), 10.0),
+                                                  loop)
+        deadline = time.monotonic() + 10.0
+        while not event._waiters and time.monotonic() < deadline:
+            time.sleep(0.001)
+        assert event._waiters, "the waiter never parked"
+        push()
+        assert parked.result(10.0) is True
 
-        def wake_by(push) -> None:
-            async def clear() -> None:
-                event.clear()
-            asyncio.run_coroutine_threadsafe(clear(), loop).result(5.0)
-            parked = asyncio.run_coroutine_threadsafe(asyncio.wait_for(event.wait(), 10.0),
-                                                      loop)
-            deadline = time.monotonic() + 10.0
-            while not event._waiters and time.monotonic() < deadline:
-                time.sleep(0.001)
-            assert event._waiters, "the waiter never parked"
-            push()
-            assert parked.result(10.0) is True
+    message = _messages.SetSceneNodeVisibilityMessage(name="/x", visible=True)
+    wake_by(lambda: buf.push(message))
 
-        message = _messages.SetSceneNodeVisibilityMessage(name="/x", visible=True)
-        wake_by(lambda: buf.push(message))
+    def atomic_push() -> None:
+        buf.atomic_start()
+        buf.push(_messages.SetSceneNodeVisibilityMessage(name="/y", visible=False))
+        buf.atomic_end()
 
-        def atomic_push() -> None:
-            buf.atomic_start()
-            buf.push(_messages.SetSceneNodeVisibilityMessage(name="/y", visible=False))
-            buf.atomic_end()
-
-        wake_by(atomic_push)
-    finally:
-        loop.call_soon_threadsafe(loop.stop)
-        thread.join(5.0)
-        loop.close()
+    wake_by(atomic_push)
 
 
-def test_send_now_holds_the_window_then_wakes_the_sender_once():
+def test_send_now_holds_the_window_then_wakes_the_sender_once(loop_and_buffer):
     """send_now(): inside, the window is held (as in viser's atomic()); at the end a single
     call_soon_threadsafe sets both the message and the flush event, on the loop."""
     from types import SimpleNamespace
 
     from viser import _messages
-    from viser.infra._async_message_buffer import AsyncMessageBuffer
 
-    loop = asyncio.new_event_loop()
-    thread = threading.Thread(target=loop.run_forever, daemon=True)
-    thread.start()
-    try:
-        async def make() -> AsyncMessageBuffer:
-            return AsyncMessageBuffer(loop, persistent_messages=False)
+    loop, buf = loop_and_buffer
+    client = SimpleNamespace(_websock_connection=SimpleNamespace(
+        get_message_buffer=lambda: buf))
+    handed: list = []
+    real = loop.call_soon_threadsafe
 
-        buf = asyncio.run_coroutine_threadsafe(make(), loop).result(5.0)
-        hand_wakeups_to_loop(buf)
-        client = SimpleNamespace(_websock_connection=SimpleNamespace(
-            get_message_buffer=lambda: buf))
-        handed: list = []
-        real = loop.call_soon_threadsafe
+    def counting(cb, *args, **kw):
+        handed.append(cb)
+        return real(cb, *args, **kw)
 
-        def counting(cb, *args, **kw):
-            handed.append(cb)
-            return real(cb, *args, **kw)
-
-        loop.call_soon_threadsafe = counting
-        with send_now(client):
-            with send_now(client):     # nested, as viser's atomic() may be
-                buf.push(_messages.SetSceneNodeVisibilityMessage(name="/x", visible=True))
-            assert buf.atomic_counter == 1
-        assert buf.atomic_counter == 0
-        del loop.call_soon_threadsafe
-        asyncio.run_coroutine_threadsafe(asyncio.sleep(0), loop).result(5.0)
-        assert buf.message_event.is_set() and buf.flush_event.is_set()
-        assert len(handed) == 2, f"expected one wake-up per block, got {handed}"
-    finally:
-        loop.call_soon_threadsafe(loop.stop)
-        thread.join(5.0)
-        loop.close()
+    loop.call_soon_threadsafe = counting
+    with send_now(client):
+        with send_now(client):     # nested, as viser's atomic() may be
+            buf.push(_messages.SetSceneNodeVisibilityMessage(name="/x", visible=True))
+        assert buf.atomic_counter == 1
+    assert buf.atomic_counter == 0
+    del loop.call_soon_threadsafe
+    asyncio.run_coroutine_threadsafe(asyncio.sleep(0), loop).result(5.0)
+    assert buf.message_event.is_set() and buf.flush_event.is_set()
+    assert len(handed) == 2, f"expected one wake-up per block, got {handed}"
